@@ -1,0 +1,409 @@
+"""Re-derive the paper's guarantees from the positions in a run log alone.
+
+The controller's own bookkeeping (active tasks, chain epochs) is not trusted here: every check
+recomputes geometry from /scenario and the /nodes/*/state positions, so a bug in the
+controller cannot hide a violation.  What is checked, per sample:
+
+- bridge: eq. (13), base and agent reach each other over the radio graph G (eq. 11);
+- d_min: every antenna keeps d_min from every other body and from every wall;
+- clearance: the agent keeps its clearance from walls (informational for a human agent);
+- speed: |p[k+1] - p[k]| / T and the commanded |v| stay within v_max;
+- walls: no straight motion step touches a wall;
+- goals: goals and via points are reached in order (informational for a human agent).
+
+A node without state at a sample is absent there (cannot relay, cannot collide); a sample
+without base or agent cannot be verified and fails the bridge check.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manet_mesh.geometry import as_segment_array, moves_cross_segments, point_segment_distances
+from manet_mesh.network.radio import radio_graph
+from manet_mesh.runlog.reader import RunData, read_run
+
+FloatArray = NDArray[np.float64]
+SPEED_SLACK = 1e-6  # relative; float noise of p += v T, not a real allowance
+VIA_TOLERANCE = 2.0  # [m] a via point only needs to be passed near, not hit
+
+
+# -- series shared with the plots ----------------------------------------------------------------
+
+
+def walls(run: RunData) -> FloatArray:
+    """(M, 4) wall segments [m]."""
+    segs = [(*o["segment"][0], *o["segment"][1]) for o in run.scenario["obstacles"]]
+    return as_segment_array(segs)
+
+
+def antenna_columns(run: RunData) -> NDArray[np.intp]:
+    return np.array([i for i, k in enumerate(run.kinds) if k == "antenna"], dtype=np.intp)
+
+
+def body_distances(run: RunData) -> FloatArray:
+    """(S, N, N) distances between nodes [m]; NaN where either is absent, inf on the diagonal."""
+    d = run.pos[:, :, None, :] - run.pos[:, None, :, :]
+    dist = np.hypot(d[..., 0], d[..., 1])
+    idx = np.arange(len(run.names))
+    dist[:, idx, idx] = np.inf
+    return np.asarray(dist)
+
+
+def wall_distances(run: RunData, columns: NDArray[np.intp]) -> FloatArray:
+    """(S, len(columns)) distance of each chosen node to its nearest wall [m] (inf: no walls)."""
+    segs = walls(run)
+    s, c = run.pos.shape[0], len(columns)
+    if segs.shape[0] == 0 or s == 0 or c == 0:
+        return np.full((s, c), np.inf)
+    pts = run.pos[:, columns, :].reshape(-1, 2)
+    d = point_segment_distances(pts, segs).min(axis=1)
+    return np.asarray(d.reshape(s, c))
+
+
+def step_speeds(run: RunData) -> tuple[FloatArray, FloatArray]:
+    """(S-1, N) speeds |p[k+1]-p[k]| / (steps between * T) [m/s] and the start time of each."""
+    period = float(run.scenario["T"])
+    dt = np.diff(run.steps).astype(np.float64) * period  # [s]
+    dp = np.diff(run.pos, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed = np.hypot(dp[..., 0], dp[..., 1]) / dt[:, None]
+    return np.asarray(speed), run.t[:-1]
+
+
+def bridge_series(run: RunData) -> NDArray[np.bool_]:
+    """(S,) eq. (13) at each sample: base and agent reach each other both ways over G.
+
+    G comes from radio_graph (each node's own r_max) per sample; reachability is a boolean
+    transitive closure by repeated squaring over all samples at once, which equals
+    radio.bridge_holds (tested) at a fraction of the cost of a graph search per sample.
+    """
+    r_max = run.node_param("r_max")
+    s, n = run.pos.shape[0], run.pos.shape[1]
+    reach = np.zeros((s, n, n), dtype=bool)
+    for k in range(s):
+        reach[k] = radio_graph(run.pos[k], r_max)  # absent (NaN) nodes get no edges
+    reach |= np.eye(n, dtype=bool)[None]
+    hops = 1
+    while hops < n - 1:  # after m squarings every walk of up to 2**m hops is covered
+        r32 = reach.astype(np.float32)
+        reach = np.matmul(r32, r32) > 0.0
+        hops *= 2
+    return np.asarray(reach[:, 0, -1] & reach[:, -1, 0])
+
+
+def chain_link_lengths(run: RunData) -> tuple[FloatArray, list[str]]:
+    """(S, n+1) lengths [m] of chain link j (base->k1, ..., k_{n-1}->k_n) and the agent link.
+
+    Each sample uses the latest /chain at its time; NaN where no chain or an end is absent.
+    """
+    n_ant = len(antenna_columns(run))
+    labels = [f"k{j}->k{j + 1}" if j else "base->k1" for j in range(n_ant)] + ["agent link"]
+    out = np.full((run.pos.shape[0], n_ant + 1), np.nan)
+    if not run.chains or run.pos.shape[0] == 0:
+        return out, labels
+    times = np.array([float(c["t"]) for c in run.chains])
+    which = np.searchsorted(times, run.t + 1e-9, side="right") - 1
+    for ci in np.unique(which[which >= 0]):
+        rows = np.nonzero(which == ci)[0]
+        chain = run.chains[int(ci)]
+        order = list(chain["order"])
+        pairs = list(zip(["base", *order[:-1]], order, strict=True))[:n_ant]
+        if chain.get("agent_link") is not None:
+            pairs_agent = (str(chain["agent_link"]), "agent")
+        else:
+            pairs_agent = None
+        for j, pair in [*enumerate(pairs), (n_ant, pairs_agent)]:
+            if pair is None or pair[0] not in run.names or pair[1] not in run.names:
+                continue
+            a, b = run.index(pair[0]), run.index(pair[1])
+            d = run.pos[rows, a, :] - run.pos[rows, b, :]
+            out[rows, j] = np.hypot(d[:, 0], d[:, 1])
+    return out, labels
+
+
+# -- the report ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Check:
+    """One guarantee: did it hold, and the worst value and when (in `detail`)."""
+
+    name: str
+    passed: bool
+    detail: str
+    informational: bool = False  # reported, but does not decide CheckReport.ok
+    worst: float | None = None
+    t_worst: float | None = None  # [s]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    run: str
+    samples: int
+    truncated: bool
+    checks: list[Check]
+
+    @property
+    def ok(self) -> bool:
+        return all(c.passed for c in self.checks if not c.informational)
+
+    def get(self, name: str) -> Check:
+        for c in self.checks:
+            if c.name == name:
+                return c
+        raise KeyError(f"no check named {name!r} (checks: {[c.name for c in self.checks]})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "run": self.run,
+            "samples": self.samples,
+            "truncated": self.truncated,
+            "ok": self.ok,
+            "checks": [asdict(c) for c in self.checks],
+        }
+
+    def format(self) -> str:
+        lines = [
+            f"run: {self.run} ({self.samples} samples{', TRUNCATED' if self.truncated else ''})"
+        ]
+        width = max((len(c.name) for c in self.checks), default=0)
+        for c in self.checks:
+            tag = (
+                ("info" if c.passed else "INFO")
+                if c.informational
+                else ("pass" if c.passed else "FAIL")
+            )
+            lines.append(f"  {tag}  {c.name:<{width}}  {c.detail}")
+        hard = [c for c in self.checks if not c.informational]
+        failed = [c.name for c in hard if not c.passed]
+        verdict = "OK" if self.ok else f"FAILED ({', '.join(failed)})"
+        lines.append(f"{verdict}: {len(hard) - len(failed)}/{len(hard)} checks passed")
+        return "\n".join(lines)
+
+
+def _at(run: RunData, k: int) -> str:
+    return f"t={run.t[k]:.2f} s"
+
+
+def _check_complete(run: RunData) -> Check:
+    if run.truncated:
+        return Check("log complete", False, "file was truncated; checks cover the prefix only")
+    return Check("log complete", True, "finished file")
+
+
+def _check_bridge(run: RunData) -> Check:
+    s = run.pos.shape[0]
+    ends_known = np.isfinite(run.pos[:, [0, -1], :]).all(axis=(1, 2))
+    bad = ~bridge_series(run) | ~ends_known
+    if s == 0:
+        return Check("bridge (eq. 13)", False, "no samples")
+    if not bad.any():
+        return Check("bridge (eq. 13)", True, f"held at all {s} samples", worst=0.0)
+    first = int(np.argmax(bad))
+    dt = float(run.scenario["T"])
+    run_len, longest = 0, 0
+    for b in bad:
+        run_len = run_len + 1 if b else 0
+        longest = max(longest, run_len)
+    unknown = int((~ends_known).sum())
+    note = f" ({unknown} without base/agent state)" if unknown else ""
+    detail = (
+        f"broken at {int(bad.sum())} of {s} samples{note}, first at {_at(run, first)}, "
+        f"longest outage {longest} samples (~{longest * dt:.2f} s)"
+    )
+    return Check(
+        "bridge (eq. 13)", False, detail, worst=float(bad.sum()), t_worst=float(run.t[first])
+    )
+
+
+def _min_check(
+    run: RunData, name: str, dist: FloatArray, limit: FloatArray, who: list[str], info: bool
+) -> Check:
+    """dist (S, C) must stay >= limit (C,); report the worst margin, its node and time."""
+    if dist.size == 0 or not np.isfinite(dist).any():
+        return Check(name, True, "nothing to measure", informational=info)
+    margin = np.where(np.isnan(dist), np.inf, dist - limit[None, :])
+    k, c = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    value = float(dist[k, c])
+    passed = bool(margin[k, c] >= 0.0)
+    detail = f"min {value:.2f} m ({who[c]}, {_at(run, int(k))}), limit {limit[c]:.2f} m"
+    return Check(name, passed, detail, informational=info, worst=value, t_worst=float(run.t[k]))
+
+
+def _check_bodies(run: RunData, tol: float) -> Check:
+    name = "antenna-body >= d_min"
+    ant = antenna_columns(run)
+    if len(ant) == 0 or run.pos.shape[0] == 0:
+        return Check(name, True, "no antennas")
+    d = body_distances(run)[:, ant, :]  # (S, A, N)
+    limit = run.node_param("d_min")[ant] - tol  # (A,)
+    margin = np.where(np.isnan(d), np.inf, d - limit[None, :, None])
+    k, a, j = (int(i) for i in np.unravel_index(int(np.argmin(margin)), margin.shape))
+    if not np.isfinite(margin[k, a, j]):
+        return Check(name, True, "never two bodies at once")
+    value = float(d[k, a, j])
+    who = f"{run.names[ant[a]]} to {run.names[j]}"
+    detail = f"min {value:.2f} m ({who}, {_at(run, k)}), limit {limit[a]:.2f} m"
+    return Check(name, bool(margin[k, a, j] >= 0), detail, worst=value, t_worst=float(run.t[k]))
+
+
+def _check_walls(run: RunData, tol: float, human: bool) -> list[Check]:
+    ant = antenna_columns(run)
+    agent = np.array([len(run.names) - 1], dtype=np.intp)
+    clearance = float(run.scenario["agent"]["clearance"])
+    return [
+        _min_check(
+            run,
+            "antenna-wall >= d_min",
+            wall_distances(run, ant),
+            run.node_param("d_min")[ant] - tol,
+            [run.names[a] for a in ant],
+            False,
+        ),
+        _min_check(
+            run,
+            "agent-wall >= clearance",
+            wall_distances(run, agent),
+            np.array([clearance - tol]),
+            ["agent"],
+            human,
+        ),
+    ]
+
+
+def _max_check(run: RunData, name: str, value: FloatArray, t: FloatArray) -> Check:
+    """value (K, N) [m/s] must stay <= v_max (1 + slack); report the worst excess."""
+    v_max = run.node_param("v_max")
+    limit = v_max * (1.0 + SPEED_SLACK)
+    if value.size == 0 or not np.isfinite(value).any():
+        return Check(name, True, "nothing to measure")
+    excess = np.where(np.isnan(value), -np.inf, value - limit[None, :])
+    k, n = (int(i) for i in np.unravel_index(int(np.argmax(excess)), excess.shape))
+    worst = float(value[k, n])
+    detail = f"max {worst:.3f} m/s ({run.names[n]}, t={t[k]:.2f} s), v_max {v_max[n]:.3f} m/s"
+    return Check(name, bool(excess[k, n] <= 0), detail, worst=worst, t_worst=float(t[k]))
+
+
+def _check_speeds(run: RunData) -> list[Check]:
+    speed, t0 = step_speeds(run)
+    commanded = np.hypot(run.vel[..., 0], run.vel[..., 1])
+    return [
+        _max_check(run, "speed |dp|/T <= v_max", speed, t0),
+        _max_check(run, "commanded |v| <= v_max", commanded, run.t),
+    ]
+
+
+def _check_crossings(run: RunData) -> Check:
+    name = "no move crosses a wall"
+    segs = walls(run)
+    s, n = run.pos.shape[0], run.pos.shape[1]
+    if segs.shape[0] == 0 or s < 2:
+        return Check(name, True, "no walls" if segs.shape[0] == 0 else "fewer than 2 samples")
+    hits = moves_cross_segments(run.pos[:-1].reshape(-1, 2), run.pos[1:].reshape(-1, 2), segs)
+    hit_moves = hits.any(axis=1).reshape(s - 1, n)
+    if not hit_moves.any():
+        return Check(name, True, f"{(s - 1) * n} moves, none touches any of {len(segs)} walls")
+    k, node = (int(i) for i in np.argwhere(hit_moves)[0])
+    wall = int(np.argmax(hits[k * n + node]))
+    detail = (
+        f"{int(hit_moves.sum())} moves cross walls; first {run.names[node]} "
+        f"{_at(run, k)}->{run.t[k + 1]:.2f} s through wall {wall} {segs[wall].tolist()}"
+    )
+    return Check(name, False, detail, worst=float(hit_moves.sum()), t_worst=float(run.t[k]))
+
+
+def _check_goals(run: RunData, human: bool) -> Check:
+    name = "goals reached in order"
+    agent = run.scenario["agent"]
+    goals = agent["goals"]
+    if not goals:
+        return Check(name, True, "no goals", informational=human)
+    tol_goal = float(agent["goal_tolerance"])
+    path = run.pos[:, -1, :]
+    dist = np.full((path.shape[0], len(goals)), np.inf)
+    for g, goal in enumerate(goals):
+        d = np.hypot(path[:, 0] - goal["pos"][0], path[:, 1] - goal["pos"][1])
+        dist[:, g] = np.where(np.isnan(d), np.inf, d)
+    reached: list[dict[str, Any]] = []
+    k = 0
+    for g, goal in enumerate(goals):
+        tol = tol_goal if goal["kind"] == "goal" else max(tol_goal, VIA_TOLERANCE)
+        hit = np.nonzero(dist[k:, g] <= tol)[0]
+        if hit.size == 0:
+            rest = dist[k:, g]
+            near = ""
+            if rest.size and np.isfinite(rest).any():
+                j = k + int(np.argmin(rest))
+                near = f"; closest {dist[j, g]:.2f} m at {_at(run, j)}"
+            done = ", ".join(f"{r['kind']} {r['index']} at t={r['t']:.2f} s" for r in reached)
+            detail = (
+                f"{len(reached)} of {len(goals)} reached ({done or 'none'}); "
+                f"{goal['kind']} {g} at {list(goal['pos'])} not within {tol:.2f} m{near}"
+            )
+            extra = {"reached": reached}
+            return Check(
+                name, False, detail, informational=human, worst=float(len(reached)), extra=extra
+            )
+        k += int(hit[0])
+        reached.append({"index": g, "kind": goal["kind"], "t": float(run.t[k])})
+    done = ", ".join(f"{r['kind']} {r['index']} at t={r['t']:.2f} s" for r in reached)
+    return Check(
+        name,
+        True,
+        f"all {len(goals)} reached: {done}",
+        informational=human,
+        worst=float(len(reached)),
+        t_worst=reached[-1]["t"],
+        extra={"reached": reached},
+    )
+
+
+def _events_info(run: RunData) -> Check:
+    counts: dict[str, int] = {}
+    for e in run.events:
+        counts[str(e.get("kind"))] = counts.get(str(e.get("kind")), 0) + 1
+    text = ", ".join(f"{k} x{v}" for k, v in sorted(counts.items())) or "none"
+    return Check("events", True, text, informational=True, extra={"counts": counts})
+
+
+def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> CheckReport:
+    """Check a run (its directory, its .mcap, or an already read RunData).
+
+    `tolerance` [m] is subtracted from d_min and the agent clearance: the paper's set-based
+    tasks activate at the limit, so a discrete-time run may dip below it by about v_max T.
+    """
+    run = run_dir if isinstance(run_dir, RunData) else read_run(run_dir)
+    human = run.scenario["agent"]["kind"] == "human"
+    checks = [
+        _check_complete(run),
+        _check_bridge(run),
+        _check_bodies(run, tolerance),
+        *_check_walls(run, tolerance, human),
+        *_check_speeds(run),
+        _check_crossings(run),
+        _check_goals(run, human),
+        _events_info(run),
+    ]
+    where = str(run.path) if run.path is not None else "<memory>"
+    return CheckReport(
+        run=where, samples=int(run.pos.shape[0]), truncated=run.truncated, checks=checks
+    )
+
+
+def main_check(run_dir: Path | str) -> int:
+    """CLI entry: print the report; 0 when every (non-informational) check passes, else 1."""
+    try:
+        report = check_run(run_dir)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"check: {exc}", file=sys.stderr)
+        return 1
+    print(report.format())
+    return 0 if report.ok else 1

@@ -1,0 +1,173 @@
+"""Which tasks a node runs, at which priority, given its role and what it knows (Sec. 3.1).
+
+The paper's lists, highest priority first:
+  antenna k_j:  avoid obstacles; [keep agent, if closest to it]; keep next k_{j+1}; keep prev k_{j-1}
+  robot:        avoid obstacles; [stay in the attached antenna's comfort zone, near its limit]; goal
+
+Taken literally, "keep next" above "keep prev" lets a robot chasing an unreachable goal drag the
+whole chain off the base (FIELD-NOTES; docs/control-decisions.md).  The supervisor of Fig. 1 is
+allowed to reorder priorities at run time; our supervisor rule ("anchored") is: the link toward
+the base always outranks the links away from it.  The order only matters when both links are
+active and conflict, i.e. when the antenna is pulled outward while its base-side link is at its
+limit; then the base side wins and the pull propagates down the chain instead of breaking it,
+and a robot at the end of a fully stretched chain waits (the paper's "stop and wait").
+
+Thresholds (why two per link): a link has a *follower* threshold d_max - follow_margin at the
+end that should move (the base-side node follows its outward neighbour) and a hard *anchor*
+limit d_max - anchor_margin at the other end.  If both ends used d_max, each would see zero
+error at the limit and the link would deadlock with the robot jittering at the boundary.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from manet_mesh.control.tasks import DistanceTask, LineTask, PositionTask, Task, Vec
+from manet_mesh.geometry import Segment, closest_point_on_segment
+
+PriorityMode = Literal["anchored", "paper"]
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """Margins and switches of the task policy; defaults are the documented choices."""
+
+    follow_margin: float = 4.0  # a node follows its outward neighbour beyond d_max - this [m]
+    anchor_margin: float = 0.5  # hard link limit d_max - this [m]
+    priorities: PriorityMode = "anchored"
+    avoid_horizon: float = 3.0  # bodies/walls farther than bound + this are not tasks [m]
+    stale_after: float = 1.0  # a body not heard for this long is out of radio range [s]
+    smoothing: bool = True  # slack antennas drift to the midpoint of their two neighbours
+    smoothing_gain: float = 0.5  # [1/s]
+    spares_advance: bool = True  # antennas beyond the agent's antenna move toward the agent
+    advance_to: float = 1.5  # ... until within this many d_min of it [1]
+
+    @classmethod
+    def literal(cls) -> Tuning:
+        """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
+        return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper", smoothing=False,
+                   spares_advance=False)
+
+
+@dataclass(frozen=True)
+class Heard:
+    """The latest pose heard from another node, and when."""
+
+    pos: Vec  # [m]
+    vel: Vec  # commanded velocity the sender reported [m/s]
+    t: float  # sim time of the pose [s]
+
+
+@dataclass(frozen=True)
+class Limits:
+    d_max: float  # [m]
+    d_min: float  # [m]
+
+
+def _away_from(me: int, other: int) -> Vec:
+    """Deterministic separation direction for coincident nodes: opposite for the two ends."""
+    return (1.0, 0.0) if me > other else (-1.0, 0.0)
+
+
+def avoidance_tasks(
+    me: int, p: Vec, now: float, known: Mapping[int, Heard], walls: Sequence[Segment],
+    body_clearance: float, wall_clearance: float, gain: float, tuning: Tuning,
+) -> list[Task]:
+    """Priority 1: every wall (eq. 17, closest point) and every other body heard lately.
+
+    A body not heard for `stale_after` is outside its radio range (far beyond any clearance),
+    so its last heard position must not be avoided: that would be a phantom obstacle.
+    """
+    tasks: list[Task] = []
+    for w, seg in enumerate(walls):
+        cx, cy, dist = closest_point_on_segment(p[0], p[1], seg)
+        if dist < wall_clearance + tuning.avoid_horizon:
+            tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
+                                      gain, _away_from(1, 0)))
+    for j, h in known.items():
+        if now - h.t > tuning.stale_after:
+            continue
+        dist = math.hypot(p[0] - h.pos[0], p[1] - h.pos[1])
+        if dist < body_clearance + tuning.avoid_horizon:
+            tasks.append(DistanceTask(f"avoid-{j}", h.pos, body_clearance, math.inf, gain,
+                                      _away_from(me, j), h.vel))
+    return tasks
+
+
+def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
+    """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
+    return DistanceTask(name, h.pos, 0.0, hi, gain, _away_from(me, other), h.vel)
+
+
+def antenna_levels(
+    me: int, p: Vec, now: float, known: Mapping[int, Heard], order: Sequence[int], agent_link: int | None,
+    agent: int, limits: Mapping[int, Limits], walls: Sequence[Segment], gain: float,
+    tuning: Tuning,
+) -> list[list[Task]]:
+    """Prioritised task levels of antenna `me` on the chain base -> order -> (agent)."""
+    own = limits[me]
+    avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, own.d_min, gain, tuning)
+
+    def lim(other: int, margin: float) -> float:
+        return min(own.d_max, limits[other].d_max) - margin
+
+    if me not in order:  # not chained: rejoin the closest chained node heard of
+        anchors = [j for j in (0, *order) if j in known]
+        if not anchors:
+            return [avoid]
+        j = min(anchors, key=lambda a: math.dist(p, known[a].pos))
+        return [avoid, [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]]
+    pos = order.index(me)
+    prev = order[pos - 1] if pos > 0 else 0
+    hook = order.index(agent_link) if agent_link in order else len(order) - 1
+    keep_prev: list[Task] = []
+    if prev in known:
+        keep_prev.append(link_task("keep-prev", me, prev, known[prev],
+                                   lim(prev, tuning.anchor_margin), gain))
+    if tuning.priorities == "paper":  # Section 3.1 literally, nothing added
+        nxt = order[pos + 1] if pos + 1 < len(order) else None
+        keep_next = [link_task("keep-next", me, nxt, known[nxt],
+                               lim(nxt, tuning.follow_margin), gain)
+                     for _ in (0,) if nxt is not None and nxt in known]
+        keep_agent = [link_task("keep-agent", me, agent, known[agent],
+                                lim(agent, tuning.follow_margin), gain)
+                      for _ in (0,) if agent_link == me and agent in known]
+        return [avoid, keep_agent, keep_next, keep_prev]
+    if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
+        advance: list[Task] = []
+        if tuning.spares_advance and agent in known:
+            advance.append(DistanceTask("advance", known[agent].pos, 0.0,
+                                        tuning.advance_to * own.d_min, gain,
+                                        _away_from(me, agent)))
+        return [avoid, keep_prev, advance]
+    outward = agent if pos == hook else order[pos + 1]
+    pull: list[Task] = []
+    if outward in known:
+        name = "keep-agent" if outward == agent else "keep-next"
+        pull.append(link_task(name, me, outward, known[outward],
+                              lim(outward, tuning.follow_margin), gain))
+    smooth: list[Task] = []
+    if tuning.smoothing and prev in known and outward in known:
+        smooth.append(LineTask("straighten", known[prev].pos, known[outward].pos,
+                               tuning.smoothing_gain))
+    return [avoid, keep_prev, pull, smooth]
+
+
+def robot_levels(
+    me: int, p: Vec, now: float, known: Mapping[int, Heard], attached: int | None, goal: Vec | None,
+    limits: Mapping[int, Limits], walls: Sequence[Segment], clearance: float, gain: float,
+    tuning: Tuning,
+) -> list[list[Task]]:
+    """Robot: avoid walls and bodies; stay in the attached antenna's comfort zone; goal."""
+    own = limits[me]
+    levels: list[list[Task]] = [
+        avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning)]
+    if attached is not None and attached in known:
+        hi = min(own.d_max, limits[attached].d_max) - tuning.anchor_margin
+        levels.append([link_task("keep-attached", me, attached, known[attached], hi, gain)])
+    if goal is not None:
+        levels.append([PositionTask("goal", goal, gain)])
+    return levels

@@ -1,0 +1,137 @@
+"""Task functions sigma = f(p) of one node, with value, Jacobian and CLIK rate (eqs. 4-7).
+
+A node controls only its own planar velocity, so every Jacobian here is taken with respect to
+the node's own position: J is 1x2 for a distance, 2x2 (identity) for a position.  Other nodes'
+positions are constants of the task at this step: they are what the node last heard.
+
+Band tasks are the set-based tasks of eqs. (15)-(16): sigma must stay in [lo, hi]; the task is
+only *active* (a constraint in eq. 8) when the motion chosen without it would approach a bound
+faster than the CLIK rate allows, or not leave a violated bound fast enough (see
+DistanceTask.needed_bound and srtp.solve).  An active band task then drives sigma to that
+bound with the CLIK rate Lambda (bound - sigma), eq. (16)'s sigma_d.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+Vec = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One scalar constraint J v = rate at the current configuration."""
+
+    jx: float  # dsigma/dx of the node's own position [1]
+    jy: float  # dsigma/dy [1]
+    rate: float  # desired dsigma/dt: sigma_d_dot + Lambda * (sigma_d - sigma) [m/s]
+
+
+@dataclass(frozen=True, slots=True)
+class DistanceTask:
+    """sigma = ||p - q||: distance to a point q (a neighbour, or an obstacle's closest point).
+
+    Used for obstacle avoidance (eq. 17, band [clearance, inf)), body avoidance ([d_min, inf))
+    and the comfort zone (eqs. 14-16, band [lo, hi]).  `q_rate` is q's velocity as last heard,
+    used only to predict the next value, never in the rate itself (the paper's sigma_d_dot = 0).
+    """
+
+    name: str
+    q: Vec  # [m]
+    lo: float  # [m], 0 for none
+    hi: float  # [m], math.inf for none
+    gain: float  # Lambda [1/s]
+    fallback: Vec = (1.0, 0.0)  # unit direction used when p == q, so coincident nodes separate
+    q_rate: Vec = (0.0, 0.0)  # [m/s]
+
+    def value(self, p: Vec) -> float:
+        return math.hypot(p[0] - self.q[0], p[1] - self.q[1])
+
+    def jacobian(self, p: Vec) -> Vec:
+        """d||p - q||/dp = (p - q)^T / ||p - q||, the unit vector away from q."""
+        dx, dy = p[0] - self.q[0], p[1] - self.q[1]
+        r = math.hypot(dx, dy)
+        if r < 1e-9:
+            return self.fallback
+        return dx / r, dy / r
+
+    def needed_bound(self, sigma: float, dsigma: float) -> float | None:
+        """The bound this task must hold, given the rate dsigma [m/s] the others would cause.
+
+        The band is kept like a barrier: sigma may approach a bound no faster than the CLIK
+        rate Lambda (bound - sigma), so it shrinks the remaining margin by at most a factor
+        (1 - Lambda T) per step and is never crossed; outside the band it must recede at least
+        that fast.  A task that the other tasks' motion already satisfies stays off (returns
+        None), which leaves the node free to move away from an obstacle it is close to.
+        """
+        if self.lo > 0.0 and dsigma < self.gain * (self.lo - sigma):
+            return self.lo
+        if self.hi < math.inf and dsigma > self.gain * (self.hi - sigma):
+            return self.hi
+        return None
+
+    def rows(self, p: Vec, target: float) -> tuple[Row, ...]:
+        jx, jy = self.jacobian(p)
+        return (Row(jx, jy, self.gain * (target - self.value(p))),)
+
+    def relative_rate(self, p: Vec) -> float:
+        """dsigma/dt caused by q's own motion (-J q_rate)."""
+        jx, jy = self.jacobian(p)
+        return -(jx * self.q_rate[0] + jy * self.q_rate[1])
+
+
+@dataclass(frozen=True, slots=True)
+class PositionTask:
+    """sigma = p, sigma_d = goal: reach a goal or via-point.  J = I (always active)."""
+
+    name: str
+    goal: Vec  # [m]
+    gain: float  # Lambda [1/s]
+
+    def value(self, p: Vec) -> Vec:
+        return p
+
+    def rows(self, p: Vec) -> tuple[Row, ...]:
+        return (
+            Row(1.0, 0.0, self.gain * (self.goal[0] - p[0])),
+            Row(0.0, 1.0, self.gain * (self.goal[1] - p[1])),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class LineTask:
+    """sigma = n . (p - a): signed offset from the line through a and b, sigma_d = 0.
+
+    Straightens a chain without shortening it: it moves a node across the line joining its
+    neighbours, never along it (J = n, the line's unit normal).  Degenerate (a == b): no row.
+    """
+
+    name: str
+    a: Vec  # [m]
+    b: Vec  # [m]
+    gain: float  # Lambda [1/s]
+
+    def normal(self) -> Vec | None:
+        dx, dy = self.b[0] - self.a[0], self.b[1] - self.a[1]
+        length = math.hypot(dx, dy)
+        if length < 1e-9:
+            return None
+        return -dy / length, dx / length
+
+    def value(self, p: Vec) -> float:
+        n = self.normal()
+        return 0.0 if n is None else n[0] * (p[0] - self.a[0]) + n[1] * (p[1] - self.a[1])
+
+    def jacobian(self, p: Vec) -> Vec:
+        n = self.normal()
+        return (0.0, 0.0) if n is None else n
+
+    def rows(self, p: Vec) -> tuple[Row, ...]:
+        n = self.normal()
+        if n is None:
+            return ()
+        return (Row(n[0], n[1], -self.gain * self.value(p)),)
+
+
+Task = DistanceTask | PositionTask | LineTask

@@ -1,0 +1,1 @@
+"""Communication model (Section 3): radio graph, reachability, bridge, virtual chain."""

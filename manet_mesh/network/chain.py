@@ -1,0 +1,90 @@
+"""The virtual chain of Section 3.2, exactly as the paper writes it.
+
+Node indices are the paper's: 0 the base, 1..n the antennas, n+1 the agent.  A chain is the
+tuple k = (k_1, ..., k_n) of antenna indices from the base outward.
+
+1. from the base k_0, the closest antenna inside I_0 becomes k_1;
+2. from the current k_j, the closest remaining antenna inside I_{k_j} becomes k_{j+1};
+3. repeat while antennas remain; if all n were chained use the new chain, else keep k(t_{k-1});
+4. the agent attaches to its closest antenna (not necessarily k_n).
+
+What to do when the kept chain itself is broken is not in the paper; that policy lives with
+whoever owns the chain (the supervisor, or the election protocol) and is documented there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+Chain = tuple[int, ...]
+
+
+def greedy_chain(positions: FloatArray, r_max: FloatArray, members: Chain | None = None) -> Chain:
+    """Steps 1-3 of Section 3.2: the greedy chain, possibly partial.
+
+    `positions` and `r_max` are indexed by node (0 base .. n+1 agent); `members` restricts the
+    antennas considered (default: all of 1..n).  Ties on distance go to the lower index, so the
+    result is a deterministic function of its inputs.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    n = p.shape[0] - 2
+    remaining = list(range(1, n + 1)) if members is None else sorted(members)
+    chain: list[int] = []
+    current = 0
+    while remaining:
+        cx, cy = float(p[current, 0]), float(p[current, 1])
+        radius = float(r_max[current])
+        best, best_d = -1, math.inf
+        for idx in remaining:
+            d = math.hypot(float(p[idx, 0]) - cx, float(p[idx, 1]) - cy)
+            if d <= radius and d < best_d:
+                best, best_d = idx, d
+        if best < 0:
+            break
+        chain.append(best)
+        remaining.remove(best)
+        current = best
+    return tuple(chain)
+
+
+def closest_antenna(positions: FloatArray, candidates: Chain) -> int:
+    """Step 4: the antenna closest to the agent (the last row of `positions`)."""
+    if not candidates:
+        raise ValueError("closest_antenna needs at least one candidate antenna")
+    p = np.asarray(positions, dtype=np.float64)
+    ax, ay = float(p[-1, 0]), float(p[-1, 1])
+    return min(candidates, key=lambda i: (math.hypot(p[i, 0] - ax, p[i, 1] - ay), i))
+
+
+def chain_is_connected(positions: FloatArray, r_max: FloatArray, chain: Chain) -> bool:
+    """Every consecutive pair of base + chain is within radio range both ways."""
+    p = np.asarray(positions, dtype=np.float64)
+    hops = (0, *chain)
+    for a, b in zip(hops, hops[1:], strict=False):
+        d = math.hypot(float(p[a, 0] - p[b, 0]), float(p[a, 1] - p[b, 1]))
+        if d > min(float(r_max[a]), float(r_max[b])):
+            return False
+    return True
+
+
+@dataclass(frozen=True)
+class ChainDecision:
+    """One step's outcome of Section 3.2."""
+
+    order: Chain  # antennas from the base outward
+    agent_link: int  # antenna the agent attaches to
+    complete: bool  # the greedy pass chained every antenna (else `order` was kept)
+
+
+def virtual_chain(positions: FloatArray, r_max: FloatArray, previous: Chain | None) -> ChainDecision:
+    """Section 3.2 steps 1-4: the new greedy chain when complete, else the previous one."""
+    n = np.asarray(positions).shape[0] - 2
+    fresh = greedy_chain(positions, r_max)
+    complete = len(fresh) == n
+    order = fresh if complete or previous is None else previous
+    return ChainDecision(order, closest_antenna(positions, order or fresh), complete)

@@ -1,0 +1,81 @@
+"""Radio graph G, communication matrix C (eq. 11) and the bridge condition (eq. 13).
+
+Indexing follows the paper: node 0 is the base station, 1..n the antennas, n+1 the agent.
+g_ij = 1 when p_j lies in the disk I_i of radius r_max_i around p_i (i can talk to j), so G
+is asymmetric when the radii differ.  C = G + G^2 + ... + G^n counts walks of at most n hops;
+it is exact but O(n^4), so it is kept for small swarms and as the oracle for the csgraph
+reachability used everywhere else.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import shortest_path
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def radio_graph(positions: FloatArray, r_max: FloatArray) -> BoolArray:
+    """G as a boolean (N, N) matrix: G[i, j] when ||p_j - p_i|| <= r_max[i], G[i, i] False."""
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    r = np.asarray(r_max, dtype=np.float64).reshape(-1)
+    if r.shape[0] != p.shape[0]:
+        raise ValueError(f"r_max has {r.shape[0]} entries for {p.shape[0]} positions")
+    dist = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+    g = dist <= r[:, None]
+    np.fill_diagonal(g, False)
+    return np.asarray(g)
+
+
+def communication_matrix(g: BoolArray, hops: int | None = None) -> NDArray[np.int64]:
+    """C = G + G^2 + ... + G^hops (eq. 11); hops defaults to N - 2 = n, the antenna count.
+
+    Entries count walks (the paper's "crude measurement of the degree of redundancy").
+    """
+    gi = np.asarray(g, dtype=np.int64)
+    n_hops = max(1, gi.shape[0] - 2) if hops is None else hops
+    c = np.zeros_like(gi)
+    power = np.eye(gi.shape[0], dtype=np.int64)
+    for _ in range(n_hops):
+        power = power @ gi
+        c += power
+    return c
+
+
+def reachability(g: BoolArray) -> BoolArray:
+    """R[i, j] when a message from i reaches j over any number of hops (i != j)."""
+    gi = np.asarray(g, dtype=bool)
+    hops = shortest_path(csr_matrix(gi.astype(np.float64)), method="D", unweighted=True)
+    r = np.isfinite(hops)
+    np.fill_diagonal(r, False)
+    return np.asarray(r)
+
+
+def hop_counts(g: BoolArray, source: int) -> FloatArray:
+    """Fewest hops from `source` to every node (inf where unreachable)."""
+    out = shortest_path(
+        csr_matrix(np.asarray(g, dtype=np.float64)), method="D", unweighted=True, indices=source
+    )
+    return np.asarray(out, dtype=np.float64)
+
+
+def bidirectional(g: BoolArray, i: int, j: int) -> bool:
+    """Eq. (12): c_ij * c_ji != 0, computed by reachability."""
+    fwd = hop_counts(g, i)[j]
+    back = hop_counts(g, j)[i]
+    return bool(np.isfinite(fwd) and np.isfinite(back))
+
+
+def bridge_holds(positions: FloatArray, r_max: FloatArray) -> bool:
+    """Eq. (13) for the paper's indexing: base (0) and agent (last) talk both ways."""
+    g = radio_graph(positions, r_max)
+    return bidirectional(g, 0, g.shape[0] - 1)
+
+
+def path_redundancy(positions: FloatArray, r_max: FloatArray) -> tuple[int, int]:
+    """(c_0,n+1, c_n+1,0): walks base -> agent and back within n hops (small swarms only)."""
+    c = communication_matrix(radio_graph(positions, r_max))
+    return int(c[0, -1]), int(c[-1, 0])

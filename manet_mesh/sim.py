@@ -1,0 +1,147 @@
+"""The centralized reference simulation: every node stepped in one process.
+
+Each step k (t_k = k T):
+  1. every node broadcasts its pose (p(t_k), v(t_k-1)); node i hears node j only when it is
+     inside j's radio disk (||p_i - p_j|| <= r_max_j), so G may be asymmetric;
+  2. every node decides v(t_k) from its own state, what it has heard, and the chain the
+     supervisor published at the previous step (a distributed decision takes effect one step
+     later; the initial chain is computed from the initial positions);
+  3. the supervisor computes the chain from the poses of t_k, for step k+1;
+  4. every node integrates (eq. 5).
+The distributed swarm in lockstep performs the same three exchanges, which is why it can
+reproduce this simulation exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manet_mesh.control.policy import Tuning
+from manet_mesh.initial import initial_positions
+from manet_mesh.network.radio import bridge_holds
+from manet_mesh.node import ChainView, Event, Node
+from manet_mesh.scenario import Scenario
+from manet_mesh.supervisor import Supervisor
+
+
+class Recorder(Protocol):
+    """What the simulation reports, step by step (the run log writer implements it)."""
+
+    def state(self, t: float, step: int, name: str, kind: str, pos: tuple[float, float],
+              vel: tuple[float, float], active: Sequence[str] | None = None) -> None: ...
+
+    def chain(self, t: float, epoch: int, order: Sequence[str],
+              agent_link: str | None) -> None: ...
+
+    def event(self, t: float, node: str, kind: str, detail: str = "") -> None: ...
+
+
+@dataclass
+class SimResult:
+    scenario: Scenario
+    t: NDArray[np.float64]  # (S,) [s]
+    pos: NDArray[np.float64]  # (S, N, 2) [m]
+    vel: NDArray[np.float64]  # (S, N, 2) [m/s]
+    chains: list[tuple[float, ChainView]]
+    events: list[Event]
+    bridge: NDArray[np.bool_]  # (S,) eq. 13 at every step
+    route_done: bool
+    goal_times: list[float] = field(default_factory=list)  # [s]
+
+    @property
+    def success(self) -> bool:
+        """Every goal reached and the bridge held at every step."""
+        return self.route_done and bool(self.bridge.all())
+
+
+def node_names(scenario: Scenario) -> list[str]:
+    return [n.name for n in scenario.nodes]
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    seed: int | None = None,
+    tuning: Tuning | None = None,
+    recorder: Recorder | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Run the scenario to its end (route done + linger, or duration)."""
+    tuning = tuning or Tuning()
+    start = initial_positions(scenario, seed)
+    n_nodes = len(scenario.nodes)
+    nodes = [Node(i, scenario, (float(start[i, 0]), float(start[i, 1])), tuning)
+             for i in range(n_nodes)]
+    names = node_names(scenario)
+    r_max = np.array([s.r_max for s in scenario.nodes])
+    sup = Supervisor(r_max)
+    view, reason = sup.update(start)
+    chains = [(0.0, view)]
+    events: list[Event] = []
+
+    def log_chain(t: float, v: ChainView) -> None:
+        if recorder is not None:
+            recorder.chain(t, v.epoch, [names[i] for i in v.order],
+                           None if v.agent_link is None else names[v.agent_link])
+
+    def emit(ev: Event) -> None:
+        events.append(ev)
+        if recorder is not None:
+            recorder.event(ev.t, ev.node, ev.kind, ev.detail)
+
+    log_chain(0.0, view)
+    steps = int(math.floor(scenario.duration / scenario.T + 1e-9)) + 1
+    ts: list[float] = []
+    all_pos: list[list[tuple[float, float]]] = []
+    all_vel: list[list[tuple[float, float]]] = []
+    bridge: list[bool] = []
+    done_at: float | None = None
+    connected = True
+    agent = nodes[-1]
+    goal_times: list[float] = []
+    for k in range(steps):
+        t = k * scenario.T
+        pos = np.array([nd.pos for nd in nodes])
+        for j, sender in enumerate(nodes):  # 1. broadcast within the sender's radio disk
+            for i, receiver in enumerate(nodes):
+                if i != j and math.dist(sender.pos, receiver.pos) <= r_max[j]:
+                    receiver.hear(j, sender.pos, sender.vel, t)
+        ok = bridge_holds(pos, r_max)
+        if ok != connected:
+            emit(Event(t, "agent", "reconnected" if ok else "disconnected",
+                       "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost")))
+            connected = ok
+        outs = [nd.control(t, view) for nd in nodes]  # 2. decide with the previous chain
+        for nd, out in zip(nodes, outs, strict=True):
+            for ev in out.events:
+                emit(ev)
+                if ev.kind == "goal_reached":
+                    goal_times.append(ev.t)
+            if recorder is not None:
+                recorder.state(t, k, nd.name, nd.kind, nd.pos, out.vel, out.active)
+        ts.append(t)
+        all_pos.append([nd.pos for nd in nodes])
+        all_vel.append([out.vel for out in outs])
+        bridge.append(ok)
+        new_view, reason = sup.update(pos)  # 3. chain for the next step
+        if reason is not None:
+            chains.append((t, new_view))
+            log_chain(t, new_view)
+            emit(Event(t, "base", "chain_changed", f"epoch {new_view.epoch}: {reason}"))
+            view = new_view
+        if progress is not None:
+            progress(t)
+        if agent.route_done and done_at is None:
+            done_at = t
+        if done_at is not None and t - done_at >= scenario.linger - 1e-9:
+            break
+        for nd in nodes:  # 4. integrate
+            nd.integrate()
+    return SimResult(scenario, np.array(ts), np.array(all_pos), np.array(all_vel), chains,
+                     events, np.array(bridge), agent.route_done, goal_times)

@@ -1,0 +1,46 @@
+"""The paper's central supervisor (Fig. 1, Section 3.2): owns the virtual chain.
+
+It sees every position (as in the paper, its control plane bypasses the radio model) and, each
+step, runs Section 3.2; a change of order or of the agent's link is a new epoch.  One rule is
+ours: the paper keeps the previous chain whenever the greedy pass cannot chain every antenna,
+but a kept chain whose own links exceed r_max is no chain at all (FIELD-NOTES: "a stale chain
+kept after a link exceeds r_max").  Then the supervisor adopts the partial greedy chain; the
+antennas it leaves out run the policy's "rejoin" task until a complete chain forms again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manet_mesh.network.chain import (
+    chain_is_connected,
+    closest_antenna,
+    greedy_chain,
+    virtual_chain,
+)
+from manet_mesh.node import ChainView
+
+
+@dataclass
+class Supervisor:
+    r_max: NDArray[np.float64]  # per node [m]
+    view: ChainView | None = None
+
+    def update(self, positions: NDArray[np.float64]) -> tuple[ChainView, str | None]:
+        """This step's chain, and a reason string when it changed (a new epoch)."""
+        prev = self.view.order if self.view is not None else None
+        decision = virtual_chain(positions, self.r_max, prev)
+        order, link = decision.order, decision.agent_link
+        reason = "greedy chain of every antenna" if decision.complete else "kept previous"
+        if not decision.complete and not chain_is_connected(positions, self.r_max, order):
+            order = greedy_chain(positions, self.r_max)
+            link = closest_antenna(positions, order) if order else None
+            reason = "previous chain broken: partial greedy chain"
+        if self.view is not None and (order, link) == (self.view.order, self.view.agent_link):
+            return self.view, None
+        epoch = 0 if self.view is None else self.view.epoch + 1
+        self.view = ChainView(epoch, order, link)
+        return self.view, reason
