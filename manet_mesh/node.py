@@ -59,6 +59,7 @@ class Node:
     waypoint: int = 0  # agent: index of the route entry being pursued
     waiting: bool = False
     slow_steps: int = 0
+    held: bool = False  # last step's motion was pinned by avoidance and the base-side link
 
     def __post_init__(self) -> None:
         spec = self.scenario.nodes[self.index]
@@ -72,13 +73,13 @@ class Node:
     def route_done(self) -> bool:
         return self.waypoint >= len(self.scenario.agent.route)
 
-    def hear(self, src: int, pos: Vec, vel: Vec, t: float) -> None:
+    def hear(self, src: int, pos: Vec, vel: Vec, t: float, held: bool = False) -> None:
         """A pose received from node `src`; older news than what is known is ignored."""
         if src == self.index:
             return
         old = self.known.get(src)
         if old is None or t >= old.t:
-            self.known[src] = Heard(pos, vel, t)
+            self.known[src] = Heard(pos, vel, t, held)
 
     def control(self, t: float, chain: ChainView) -> StepOutput:
         """Decide this step's velocity from own state and what was heard (eqs. 4-8)."""
@@ -91,6 +92,8 @@ class Node:
                                     sc.obstacles, sc.gain, self.tuning)
             sol = solve(levels, self.pos, self.v_max)
             out = StepOutput(sol.v, sol.active)
+            self.held = "keep-prev" in sol.active and any(
+                a.startswith("avoid") for a in sol.active)
         elif sc.agent.kind == "human":
             out = self._human(t)
         else:

@@ -111,7 +111,7 @@ def simulate(
         for j, sender in enumerate(nodes):  # 1. broadcast within the sender's radio disk
             for i, receiver in enumerate(nodes):
                 if i != j and math.dist(sender.pos, receiver.pos) <= r_max[j]:
-                    receiver.hear(j, sender.pos, sender.vel, t)
+                    receiver.hear(j, sender.pos, sender.vel, t, sender.held)
         ok = bridge_holds(pos, r_max)
         if ok != connected:
             emit(Event(t, "agent", "reconnected" if ok else "disconnected",

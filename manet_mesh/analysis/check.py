@@ -25,13 +25,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from manet_mesh.geometry import as_segment_array, moves_cross_segments, point_segment_distances
+from manet_mesh.geometry import (
+    as_segment_array,
+    moves_cross_segments,
+    point_segment_distances,
+    segments_cross,
+)
 from manet_mesh.network.radio import radio_graph
 from manet_mesh.runlog.reader import RunData, read_run
 
 FloatArray = NDArray[np.float64]
 SPEED_SLACK = 1e-6  # relative; float noise of p += v T, not a real allowance
-VIA_TOLERANCE = 2.0  # [m] a via point only needs to be passed near, not hit
+VIA_TOLERANCE = 2.0  # [m] default via tolerance, used as max(goal_tolerance, this)
 
 
 # -- series shared with the plots ----------------------------------------------------------------
@@ -259,6 +264,11 @@ def _check_walls(run: RunData, tol: float, human: bool) -> list[Check]:
     ant = antenna_columns(run)
     agent = np.array([len(run.names) - 1], dtype=np.intp)
     clearance = float(run.scenario["agent"]["clearance"])
+    if walls(run).shape[0] == 0:
+        return [
+            Check("antenna-wall >= d_min", True, "no walls"),
+            Check("agent-wall >= clearance", True, "no walls", informational=human),
+        ]
     return [
         _min_check(
             run,
@@ -307,7 +317,14 @@ def _check_crossings(run: RunData) -> Check:
     s, n = run.pos.shape[0], run.pos.shape[1]
     if segs.shape[0] == 0 or s < 2:
         return Check(name, True, "no walls" if segs.shape[0] == 0 else "fewer than 2 samples")
-    hits = moves_cross_segments(run.pos[:-1].reshape(-1, 2), run.pos[1:].reshape(-1, 2), segs)
+    starts, ends = run.pos[:-1].reshape(-1, 2), run.pos[1:].reshape(-1, 2)
+    hits = moves_cross_segments(starts, ends, segs)
+    # Confirm candidates with the exact scalar predicate: the vectorised collinear test uses
+    # an absolute threshold, so a ~1e-15 m "move" of a resting node can match a far wall.
+    for m, w in np.argwhere(hits):
+        (ax, ay), (bx, by), (cx, cy, dx, dy) = starts[m], ends[m], segs[w]
+        move = (float(ax), float(ay), float(bx), float(by))
+        hits[m, w] = segments_cross(move, (float(cx), float(cy), float(dx), float(dy)))
     hit_moves = hits.any(axis=1).reshape(s - 1, n)
     if not hit_moves.any():
         return Check(name, True, f"{(s - 1) * n} moves, none touches any of {len(segs)} walls")
@@ -327,6 +344,8 @@ def _check_goals(run: RunData, human: bool) -> Check:
     if not goals:
         return Check(name, True, "no goals", informational=human)
     tol_goal = float(agent["goal_tolerance"])
+    # A via point only needs passing near; an optional agent.via_tolerance overrides.
+    tol_via = float(agent.get("via_tolerance", max(tol_goal, VIA_TOLERANCE)))
     path = run.pos[:, -1, :]
     dist = np.full((path.shape[0], len(goals)), np.inf)
     for g, goal in enumerate(goals):
@@ -335,7 +354,7 @@ def _check_goals(run: RunData, human: bool) -> Check:
     reached: list[dict[str, Any]] = []
     k = 0
     for g, goal in enumerate(goals):
-        tol = tol_goal if goal["kind"] == "goal" else max(tol_goal, VIA_TOLERANCE)
+        tol = tol_goal if goal["kind"] == "goal" else tol_via
         hit = np.nonzero(dist[k:, g] <= tol)[0]
         if hit.size == 0:
             rest = dist[k:, g]

@@ -2,7 +2,8 @@
 
 Both read only a RunData, so they work on truncated and recovered logs alike.  matplotlib is
 imported inside the functions with the Agg backend: plotting must work on a headless machine
-and importing this module must not cost pyplot's start-up time.
+and importing this module must not cost pyplot's start-up time.  Layout is fixed, not
+tight_layout: measuring the tick labels of six panels cost half the rendering time.
 """
 
 from __future__ import annotations
@@ -108,7 +109,7 @@ def plot_snapshots(run: RunData, out_png: Path, panels: int = 6) -> None:
         ax.set_aspect("equal", adjustable="box")
         ax.set_title(f"t = {run.t[k]:.1f} s")
         ax.tick_params(labelsize=7)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.05, top=0.94, wspace=0.25, hspace=0.3)
     fig.savefig(out_png, dpi=100)
     plt.close(fig)
 
@@ -177,6 +178,6 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
     ax_c.set_title("clearances (dashed: d_min red, agent clearance blue)")
     ax_c.set_xlabel("t [s]")
     _legend(ax_c, fontsize=7, loc="upper right")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.96, hspace=0.25)
     fig.savefig(out_png, dpi=100)
     plt.close(fig)

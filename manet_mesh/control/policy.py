@@ -40,10 +40,12 @@ class Tuning:
     priorities: PriorityMode = "anchored"
     avoid_horizon: float = 3.0  # bodies/walls farther than bound + this are not tasks [m]
     stale_after: float = 1.0  # a body not heard for this long is out of radio range [s]
-    smoothing: bool = True  # slack antennas drift to the midpoint of their two neighbours
+    smoothing: bool = False  # slack antennas drift to the midpoint of their two neighbours
     smoothing_gain: float = 0.5  # [1/s]
     spares_advance: bool = True  # antennas beyond the agent's antenna move toward the agent
     advance_to: float = 1.5  # ... until within this many d_min of it [1]
+    spread: float = 1.5  # lowest priority: keep this many d_min from other bodies [1]
+    agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
 
     @classmethod
     def literal(cls) -> Tuning:
@@ -59,6 +61,7 @@ class Heard:
     pos: Vec  # [m]
     vel: Vec  # commanded velocity the sender reported [m/s]
     t: float  # sim time of the pose [s]
+    held: bool = False  # the sender reported its motion pinned by obstacle and link limits
 
 
 @dataclass(frozen=True)
@@ -75,11 +78,13 @@ def _away_from(me: int, other: int) -> Vec:
 def avoidance_tasks(
     me: int, p: Vec, now: float, known: Mapping[int, Heard], walls: Sequence[Segment],
     body_clearance: float, wall_clearance: float, gain: float, tuning: Tuning,
+    free_clearance: float | None = None,
 ) -> list[Task]:
     """Priority 1: every wall (eq. 17, closest point) and every other body heard lately.
 
     A body not heard for `stale_after` is outside its radio range (far beyond any clearance),
     so its last heard position must not be avoided: that would be a phantom obstacle.
+    `free_clearance`, when given, applies to bodies that did not report themselves held.
     """
     tasks: list[Task] = []
     for w, seg in enumerate(walls):
@@ -91,10 +96,22 @@ def avoidance_tasks(
         if now - h.t > tuning.stale_after:
             continue
         dist = math.hypot(p[0] - h.pos[0], p[1] - h.pos[1])
-        if dist < body_clearance + tuning.avoid_horizon:
-            tasks.append(DistanceTask(f"avoid-{j}", h.pos, body_clearance, math.inf, gain,
+        lo = body_clearance if free_clearance is None or h.held else free_clearance
+        if dist < lo + tuning.avoid_horizon:
+            tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
                                       _away_from(me, j), h.vel))
     return tasks
+
+
+def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min: float,
+                 gain: float, tuning: Tuning) -> list[Task]:
+    """Lowest priority: idle antennas make room, so nobody stays boxed in by an idle body."""
+    if tuning.spread <= 1.0:
+        return []
+    lo = tuning.spread * d_min
+    return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
+            for j, h in known.items()
+            if now - h.t <= tuning.stale_after and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
 
 
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
@@ -142,7 +159,8 @@ def antenna_levels(
             advance.append(DistanceTask("advance", known[agent].pos, 0.0,
                                         tuning.advance_to * own.d_min, gain,
                                         _away_from(me, agent)))
-        return [avoid, keep_prev, advance]
+        return [avoid, keep_prev, advance, spread_tasks(me, p, now, known, own.d_min, gain,
+                                                        tuning)]
     outward = agent if pos == hook else order[pos + 1]
     pull: list[Task] = []
     if outward in known:
@@ -153,7 +171,8 @@ def antenna_levels(
     if tuning.smoothing and prev in known and outward in known:
         smooth.append(LineTask("straighten", known[prev].pos, known[outward].pos,
                                tuning.smoothing_gain))
-    return [avoid, keep_prev, pull, smooth]
+    return [avoid, keep_prev, pull, smooth, spread_tasks(me, p, now, known, own.d_min, gain,
+                                                         tuning)]
 
 
 def robot_levels(
@@ -161,10 +180,17 @@ def robot_levels(
     limits: Mapping[int, Limits], walls: Sequence[Segment], clearance: float, gain: float,
     tuning: Tuning,
 ) -> list[list[Task]]:
-    """Robot: avoid walls and bodies; stay in the attached antenna's comfort zone; goal."""
+    """Robot: avoid walls and bodies; stay in the attached antenna's comfort zone; goal.
+
+    The antennas keep d_min from the robot; the robot itself keeps only `agent_yield` d_min
+    from them, so that it walks on and they give way, instead of both waiting for the other;
+    but full d_min from an antenna that reported itself held (pinned between an obstacle and
+    its link to the base), which cannot give way without breaking the chain.
+    """
     own = limits[me]
     levels: list[list[Task]] = [
-        avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning)]
+        avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
+                        own.d_min * tuning.agent_yield)]
     if attached is not None and attached in known:
         hi = min(own.d_max, limits[attached].d_max) - tuning.anchor_margin
         levels.append([link_task("keep-attached", me, attached, known[attached], hi, gain)])

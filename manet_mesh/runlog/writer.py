@@ -99,9 +99,13 @@ class RunLogWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stack = ExitStack()
         stream = self._stack.enter_context(self.path.open("wb"))
-        self._mcap = Writer(stream, chunk_size=chunk_size)
-        self._mcap.start(profile="", library=f"manet-mesh {__version__}; {LIBRARY_IDENTIFIER}")
-        self._mcap.add_metadata(schemas.METADATA_NAME, info)
+        try:
+            self._mcap = Writer(stream, chunk_size=chunk_size)
+            self._mcap.start(profile="", library=f"manet-mesh {__version__}; {LIBRARY_IDENTIFIER}")
+            self._mcap.add_metadata(schemas.METADATA_NAME, info)
+        except BaseException:
+            self._stack.close()
+            raise
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._state_channels: dict[str, tuple[int, str, str]] = {}  # name -> (id, topic, kind)
