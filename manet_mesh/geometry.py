@@ -94,15 +94,22 @@ def moves_cross_segments(
 
     rxs = cross(r, s)
     qp = q - p
+    r_len = np.hypot(r[..., 0], r[..., 1])
+    s_len = np.hypot(s[..., 0], s[..., 1])
+    parallel = np.abs(rxs) <= 1e-12 * r_len * s_len
     with np.errstate(invalid="ignore", divide="ignore"):
         t = cross(qp, s) / rxs
         u = cross(qp, r) / rxs
-    proper = (np.abs(rxs) > 1e-15) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
-    # Collinear overlaps: parallel and on the same line, with overlapping projections.
-    collinear = (np.abs(rxs) <= 1e-15) & (np.abs(cross(qp, r)) <= 1e-12)
-    rr = np.einsum("...k,...k->...", r, r)
+    proper = ~parallel & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    # Parallel and on one line (offset scaled by the move length), with overlapping spans.
+    offset = np.abs(cross(qp, r)) / np.where(r_len > 0, r_len, 1.0)
+    collinear = parallel & (r_len > 0) & (offset <= 1e-9)
+    rr = r_len**2
     with np.errstate(invalid="ignore", divide="ignore"):
         t0 = np.einsum("...k,...k->...", qp, r) / rr
         t1 = t0 + np.einsum("...k,...k->...", s, r) / rr
-    overlap = collinear & (rr > 0) & (np.maximum(t0, t1) >= 0) & (np.minimum(t0, t1) <= 1)
-    return np.asarray(proper | overlap)
+    overlap = collinear & (np.maximum(t0, t1) >= 0) & (np.minimum(t0, t1) <= 1)
+    # A node that did not move crosses nothing unless it sits on the wall.
+    still = (r_len == 0) & (point_segment_distances(p.reshape(-1, 2), segs.reshape(-1, 4))
+                            <= 1e-9)
+    return np.asarray(proper | overlap | still)

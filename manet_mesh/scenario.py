@@ -97,6 +97,7 @@ class Scenario:
                 "goals": [{"pos": list(w.pos), "kind": w.kind} for w in self.agent.route],
                 "clearance": self.agent.clearance,
                 "goal_tolerance": self.agent.goal_tolerance,
+                "via_tolerance": self.agent.via_tolerance,
             },
         }
 

@@ -15,7 +15,7 @@ reproduce this simulation exactly.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -41,6 +41,9 @@ class Recorder(Protocol):
 
     def event(self, t: float, node: str, kind: str, detail: str = "") -> None: ...
 
+    def scene(self, t: float, positions: Mapping[str, tuple[float, float]],
+              order: Sequence[str], agent_link: str | None) -> None: ...
+
 
 @dataclass
 class SimResult:
@@ -52,6 +55,7 @@ class SimResult:
     events: list[Event]
     bridge: NDArray[np.bool_]  # (S,) eq. 13 at every step
     route_done: bool
+    seed: int
     goal_times: list[float] = field(default_factory=list)  # [s]
 
     @property
@@ -125,15 +129,19 @@ def simulate(
                     goal_times.append(ev.t)
             if recorder is not None:
                 recorder.state(t, k, nd.name, nd.kind, nd.pos, out.vel, out.active)
+        if recorder is not None:
+            recorder.scene(t, {nd.name: nd.pos for nd in nodes}, [names[i] for i in view.order],
+                           None if view.agent_link is None else names[view.agent_link])
         ts.append(t)
         all_pos.append([nd.pos for nd in nodes])
         all_vel.append([out.vel for out in outs])
         bridge.append(ok)
-        new_view, reason = sup.update(pos)  # 3. chain for the next step
+        new_view, reason = sup.update(pos)  # 3. chain for the next step, logged when it applies
         if reason is not None:
-            chains.append((t, new_view))
-            log_chain(t, new_view)
-            emit(Event(t, "base", "chain_changed", f"epoch {new_view.epoch}: {reason}"))
+            t_next = (k + 1) * scenario.T
+            chains.append((t_next, new_view))
+            log_chain(t_next, new_view)
+            emit(Event(t_next, "base", "chain_changed", f"epoch {new_view.epoch}: {reason}"))
             view = new_view
         if progress is not None:
             progress(t)
@@ -144,4 +152,5 @@ def simulate(
         for nd in nodes:  # 4. integrate
             nd.integrate()
     return SimResult(scenario, np.array(ts), np.array(all_pos), np.array(all_vel), chains,
-                     events, np.array(bridge), agent.route_done, goal_times)
+                     events, np.array(bridge), agent.route_done,
+                     scenario.seed if seed is None else seed, goal_times)

@@ -44,7 +44,7 @@ class Tuning:
     smoothing_gain: float = 0.5  # [1/s]
     spares_advance: bool = True  # antennas beyond the agent's antenna move toward the agent
     advance_to: float = 1.5  # ... until within this many d_min of it [1]
-    spread: float = 1.5  # lowest priority: keep this many d_min from other bodies [1]
+    spread: float = 2.0  # lowest priority: keep this many d_min from other bodies [1]
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
 
     @classmethod

@@ -34,7 +34,7 @@ class DistanceTask:
 
     Used for obstacle avoidance (eq. 17, band [clearance, inf)), body avoidance ([d_min, inf))
     and the comfort zone (eqs. 14-16, band [lo, hi]).  `q_rate` is q's velocity as last heard,
-    used only to predict the next value, never in the rate itself (the paper's sigma_d_dot = 0).
+    used to predict the next value and as the feed-forward sigma_d_dot of eq. (4).
     """
 
     name: str
@@ -72,8 +72,13 @@ class DistanceTask:
         return None
 
     def rows(self, p: Vec, target: float) -> tuple[Row, ...]:
+        """J v = Lambda (sigma_d - sigma) + sigma_d_dot, with sigma_d_dot = J q_rate.
+
+        Eq. (4)'s feed-forward term: the bound moves with q, so holding it means matching q's
+        motion along J (escaping a body that approaches, following a neighbour that leaves).
+        """
         jx, jy = self.jacobian(p)
-        return (Row(jx, jy, self.gain * (target - self.value(p))),)
+        return (Row(jx, jy, self.gain * (target - self.value(p)) - self.relative_rate(p)),)
 
     def relative_rate(self, p: Vec) -> float:
         """dsigma/dt caused by q's own motion (-J q_rate)."""

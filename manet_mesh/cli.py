@@ -1,0 +1,126 @@
+"""`manet-mesh` command line: argument parsing only; the work is in runner and analysis."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from manet_mesh.initial import InitialisationError
+from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
+
+EXIT_BAD_INPUT = 2
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from manet_mesh.runner import default_out_dir, run_and_log
+
+    sc = load_scenario(args.scenario)
+    if args.seed is not None:
+        sc = sc.with_seed(args.seed)
+    out = Path(args.out) if args.out else default_out_dir(sc)
+    art = run_and_log(sc, out, plots=not args.no_plots, progress=True)
+    s = art.summary
+    goals = ", ".join(f"{t:.1f}" for t in s["goal_times"]) or "none"
+    print(f"{sc.name} seed {sc.seed}: {s['steps']} steps, {s['sim_time']:.1f} s sim time")
+    print(f"  goals reached at [s]: {goals}; route done: {s['route_done']}")
+    print(f"  bridge (eq. 13) at every step: {s['bridge_every_step']}"
+          f" ({s['bridge_broken_steps']} steps broken); chain epochs: {s['chain_epochs']}")
+    print(f"  events: {json.dumps(s['events'])}")
+    print(f"  check of the log: {'all guarantees hold' if art.check_ok else 'FAILED'}"
+          f" (manet-mesh check {out})")
+    print(f"  wrote {out}/run.mcap, summary.json, check.json"
+          + ("" if args.no_plots else ", snapshots.png, timeseries.png"))
+    return 0
+
+
+def _one_seed(job: tuple[str, int]) -> dict[str, Any]:
+    from manet_mesh.runner import summarise
+    from manet_mesh.sim import simulate
+
+    path, seed = job
+    result = simulate(load_scenario(path), seed=seed)
+    s = summarise(result)
+    return {k: s[k] for k in ("seed", "success", "route_done", "bridge_every_step",
+                              "goal_times", "final_distance_to_last_goal")}
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    seeds = list(range(args.first, args.first + args.seeds))
+    workers = args.jobs or os.cpu_count() or 1
+    jobs = [(sc.source, s) for s in seeds]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = list(pool.map(_one_seed, jobs))
+    ok = sum(r["success"] for r in rows)
+    rate = ok / len(rows)
+    out = Path(args.out) if args.out else Path("logs") / (
+        f"{sc.name}-sweep-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}")
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"scenario": sc.name, "seeds": seeds, "successes": ok, "success_rate": rate,
+              "criterion": "every goal reached and the bridge (eq. 13) held at every step",
+              "runs": rows}
+    with (out / "sweep.json").open("w") as fh:
+        json.dump(report, fh, indent=2)
+    failed = [r["seed"] for r in rows if not r["success"]]
+    print(f"{sc.name}: success {ok}/{len(rows)} = {rate:.0%} (seeds {seeds[0]}..{seeds[-1]})")
+    if failed:
+        print(f"  failed seeds: {failed}")
+    print(f"  wrote {out}/sweep.json")
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    from manet_mesh.analysis.check import main_check
+
+    return main_check(args.run_dir)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="manet-mesh",
+        description="Mobile repeater antennas keeping an agent connected to a base station.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    scen_help = f"built-in name ({', '.join(builtin_names())}) or path to a TOML file"
+    p = sub.add_parser("sim", help="centralized reference simulation of one scenario")
+    p.add_argument("scenario", help=scen_help)
+    p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_sim)
+    p = sub.add_parser("sweep", help="success rate over random initialisations")
+    p.add_argument("scenario", help=scen_help)
+    p.add_argument("--seeds", type=int, default=50, help="number of seeds (default 50)")
+    p.add_argument("--first", type=int, default=1, help="first seed (default 1)")
+    p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    p.add_argument("--out", help="output directory for sweep.json")
+    p.set_defaults(func=_sweep)
+    p = sub.add_parser("check", help="re-derive the guarantees from a run log alone")
+    p.add_argument("run_dir", help="run directory or run.mcap")
+    p.set_defaults(func=_check)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        print(f"manet-mesh: bad scenario: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except InitialisationError as exc:
+        print(f"manet-mesh: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("manet-mesh: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Run one scenario end to end: simulate, log (run log v1), summarise, plot, check.
+
+Shared by `manet-mesh sim` and `manet-mesh sweep`; the distributed launcher writes the same
+artefacts, so everything downstream (check, plots, users' tools) reads one format.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from manet_mesh.analysis.check import check_run
+from manet_mesh.analysis.plots import plot_snapshots, plot_timeseries
+from manet_mesh.control.policy import Tuning
+from manet_mesh.runlog.reader import read_run
+from manet_mesh.runlog.writer import RunLogWriter
+from manet_mesh.scenario import Scenario
+from manet_mesh.sim import SimResult, simulate
+
+LOGS_DIR = Path("logs")
+
+
+def default_out_dir(scenario: Scenario) -> Path:
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+    return LOGS_DIR / f"{scenario.name}-{stamp}"
+
+
+def summarise(result: SimResult) -> dict[str, Any]:
+    """The numbers a user looks at first, from the simulation itself."""
+    sc = result.scenario
+    agent = result.pos[:, -1, :]
+    last = sc.agent.route[-1].pos
+    tail = result.t >= result.t[-1] - 30.0 + 1e-9
+    speeds = [math.hypot(*v) for v in result.vel[tail, -1, :]]
+    kinds: dict[str, int] = {}
+    for ev in result.events:
+        kinds[ev.kind] = kinds.get(ev.kind, 0) + 1
+    return {
+        "scenario": sc.name,
+        "seed": result.seed,
+        "sim_time": float(result.t[-1]),
+        "steps": len(result.t),
+        "route_done": result.route_done,
+        "goal_times": result.goal_times,
+        "bridge_every_step": bool(result.bridge.all()),
+        "bridge_broken_steps": int((~result.bridge).sum()),
+        "final_agent_pos": [float(agent[-1, 0]), float(agent[-1, 1])],
+        "final_distance_to_last_goal": math.dist(agent[-1], last),
+        "agent_max_speed_last_30s": max(speeds) if speeds else 0.0,
+        "chain_epochs": result.chains[-1][1].epoch + 1,
+        "events": kinds,
+        "success": result.success,
+    }
+
+
+@dataclass
+class RunArtefacts:
+    out: Path
+    summary: dict[str, Any]
+    check_ok: bool
+
+
+def run_and_log(
+    scenario: Scenario,
+    out: Path,
+    *,
+    seed: int | None = None,
+    tuning: Tuning | None = None,
+    plots: bool = True,
+    progress: bool = False,
+) -> RunArtefacts:
+    """Simulate into `out/run.mcap`, then write summary.json, check.json and the plots."""
+    sc = scenario if seed is None else scenario.with_seed(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(sc.duration), unit="sim s", leave=False,
+                   disable=not os.isatty(2))
+    shown = 0
+
+    def tick(t: float) -> None:
+        nonlocal shown
+        if bar is not None and int(t) > shown:
+            bar.update(int(t) - shown)
+            shown = int(t)
+
+    meta = {"scenario": sc.name, "seed": str(sc.seed), "mode": "sim"}
+    with RunLogWriter(out, metadata=meta, scene_every=max(1, round(1.0 / sc.T))) as log:
+        log.scenario(sc.to_record())
+        result = simulate(sc, tuning=tuning, recorder=log, progress=tick)
+    if bar is not None:
+        bar.close()
+    summary = summarise(result)
+    run = read_run(out)
+    report = check_run(run)
+    summary["check_ok"] = report.ok
+    with (out / "summary.json").open("w") as fh:
+        json.dump(summary, fh, indent=2)
+    with (out / "check.json").open("w") as fh:
+        json.dump(report.to_dict(), fh, indent=2)
+    if plots:
+        plot_snapshots(run, out / "snapshots.png")
+        plot_timeseries(run, out / "timeseries.png")
+    return RunArtefacts(out, summary, report.ok)
