@@ -3,7 +3,9 @@
 "The 7 antennas randomly distributed around the base station following an uniform
 distribution centered in position [0 0] with an interval of 50 m on the coordinates and
 verifying that a virtual chain is formed": we resample until the greedy chain of Section 3.2
-takes every antenna and no two bodies (base, antennas, agent) are closer than d_min, nor any
+takes every antenna, the agent is covered by an antenna (Section 3.1: "the agent is
+connected if p_n+1 lies in I_i" of an antenna of the chain; the mission starts covered), and
+no two bodies (base, antennas, agent) are closer than d_min, nor any
 antenna closer than d_min to a wall.
 """
 
@@ -21,6 +23,12 @@ MAX_DRAWS = 20_000  # bound on rejection sampling attempts [1]
 
 class InitialisationError(RuntimeError):
     pass
+
+
+def _agent_covered(pos: NDArray[np.float64], r_max: NDArray[np.float64]) -> bool:
+    """The agent and some antenna hear each other (both radio disks contain the other)."""
+    d = np.hypot(*(pos[1:-1] - pos[-1]).T)
+    return bool(np.any((d <= r_max[1:-1]) & (d <= r_max[-1])))
 
 
 def initial_positions(scenario: Scenario, seed: int | None = None) -> NDArray[np.float64]:
@@ -52,7 +60,7 @@ def initial_positions(scenario: Scenario, seed: int | None = None) -> NDArray[np
             placed += 1
             if placed == n:
                 break
-        if placed == n and len(greedy_chain(pos, r_max)) == n:
+        if placed == n and len(greedy_chain(pos, r_max)) == n and _agent_covered(pos, r_max):
             return pos
     raise InitialisationError(
         f"{scenario.source}: no initial placement of {n} antennas in a "

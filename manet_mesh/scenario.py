@@ -7,6 +7,7 @@ in manet_mesh/scenarios/*.toml; a user passes a name or a path to their own file
 
 from __future__ import annotations
 
+import itertools
 import math
 import tomllib
 from dataclasses import dataclass, replace
@@ -222,7 +223,7 @@ def _obstacles(top: _Fields) -> tuple[Segment, ...]:
         if ob.has("segment") and len(pts) != 2:
             raise ob.err("segment", "expected exactly two points [[x1, y1], [x2, y2]]")
         ob.done()
-        segs.extend((a[0], a[1], b[0], b[1]) for a, b in zip(pts, pts[1:], strict=False))
+        segs.extend((a[0], a[1], b[0], b[1]) for a, b in itertools.pairwise(pts))
     return tuple(segs)
 
 
@@ -233,7 +234,8 @@ def _agent(top: _Fields, defaults: dict[str, float]) -> tuple[AgentSpec, dict[st
     route: list[Waypoint] = []
     for i, w in enumerate(ag.table_list("route")):
         if w.has("goal") == w.has("via"):
-            raise w.err("goal", "each route entry needs exactly one of goal = [x, y] or via = [x, y]")
+            raise w.err("goal", "each route entry needs exactly one of goal = [x, y] "
+                                "or via = [x, y]")
         wk: Literal["goal", "via"] = "goal" if w.has("goal") else "via"
         route.append(Waypoint(w.point(wk), wk))
         w.done()

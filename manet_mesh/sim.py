@@ -100,7 +100,7 @@ def simulate(
             recorder.event(ev.t, ev.node, ev.kind, ev.detail)
 
     log_chain(0.0, view)
-    steps = int(math.floor(scenario.duration / scenario.T + 1e-9)) + 1
+    steps = math.floor(scenario.duration / scenario.T + 1e-9) + 1
     ts: list[float] = []
     all_pos: list[list[tuple[float, float]]] = []
     all_vel: list[list[tuple[float, float]]] = []

@@ -82,25 +82,40 @@ def step_speeds(run: RunData) -> tuple[FloatArray, FloatArray]:
     return np.asarray(speed), run.t[:-1]
 
 
-def bridge_series(run: RunData) -> NDArray[np.bool_]:
-    """(S,) eq. (13) at each sample: base and agent reach each other both ways over G.
+def reach_series(run: RunData, columns: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
+    """(S, m, m) reachability over G restricted to `columns` (default: every node).
 
     G comes from radio_graph (each node's own r_max) per sample; reachability is a boolean
     transitive closure by repeated squaring over all samples at once, which equals
     radio.bridge_holds (tested) at a fraction of the cost of a graph search per sample.
     """
-    r_max = run.node_param("r_max")
-    s, n = run.pos.shape[0], run.pos.shape[1]
+    cols = np.arange(run.pos.shape[1]) if columns is None else columns
+    r_max = run.node_param("r_max")[cols]
+    pos = run.pos[:, cols, :]
+    s, n = pos.shape[0], pos.shape[1]
     reach = np.zeros((s, n, n), dtype=bool)
     for k in range(s):
-        reach[k] = radio_graph(run.pos[k], r_max)  # absent (NaN) nodes get no edges
+        reach[k] = radio_graph(pos[k], r_max)  # absent (NaN) nodes get no edges
     reach |= np.eye(n, dtype=bool)[None]
     hops = 1
     while hops < n - 1:  # after m squarings every walk of up to 2**m hops is covered
         r32 = reach.astype(np.float32)
         reach = np.matmul(r32, r32) > 0.0
         hops *= 2
+    return np.asarray(reach)
+
+
+def bridge_series(run: RunData) -> NDArray[np.bool_]:
+    """(S,) eq. (13) at each sample: base and agent reach each other both ways over G."""
+    reach = reach_series(run)
     return np.asarray(reach[:, 0, -1] & reach[:, -1, 0])
+
+
+def antennas_reach_base(run: RunData) -> NDArray[np.bool_]:
+    """(S,) every antenna and the base reach each other both ways without the agent."""
+    cols = np.arange(run.pos.shape[1] - 1)
+    reach = reach_series(run, cols)
+    return np.asarray((reach[:, 0, :] & reach[:, :, 0]).all(axis=1))
 
 
 def chain_link_lengths(run: RunData) -> tuple[FloatArray, list[str]]:
@@ -204,7 +219,25 @@ def _check_complete(run: RunData) -> Check:
     return Check("log complete", True, "finished file")
 
 
-def _check_bridge(run: RunData) -> Check:
+def _check_antenna_chain(run: RunData) -> Check:
+    name = "antennas reach the base"
+    ok = antennas_reach_base(run)
+    if ok.all():
+        return Check(name, True, f"every antenna connected to the base at all {ok.size} samples")
+    first = int(np.argmax(~ok))
+    return Check(name, False, f"an antenna was cut off from the base at {int((~ok).sum())} "
+                              f"samples, first at {_at(run, first)}", t_worst=float(run.t[first]))
+
+
+def _check_bridge(run: RunData, human: bool = False) -> Check:
+    check = _check_bridge_strict(run)
+    if human and not check.passed:  # a human walks where it likes; the antennas cannot stop it
+        return Check(check.name, False, check.detail + " (human agent: informational)",
+                     informational=True, worst=check.worst, t_worst=check.t_worst)
+    return check
+
+
+def _check_bridge_strict(run: RunData) -> Check:
     s = run.pos.shape[0]
     ends_known = np.isfinite(run.pos[:, [0, -1], :]).all(axis=(1, 2))
     bad = ~bridge_series(run) | ~ends_known
@@ -403,7 +436,8 @@ def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> Check
     human = run.scenario["agent"]["kind"] == "human"
     checks = [
         _check_complete(run),
-        _check_bridge(run),
+        _check_bridge(run, human),
+        _check_antenna_chain(run),
         _check_bodies(run, tolerance),
         *_check_walls(run, tolerance, human),
         *_check_speeds(run),

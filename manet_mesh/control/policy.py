@@ -1,7 +1,8 @@
 """Which tasks a node runs, at which priority, given its role and what it knows (Sec. 3.1).
 
 The paper's lists, highest priority first:
-  antenna k_j:  avoid obstacles; [keep agent, if closest to it]; keep next k_{j+1}; keep prev k_{j-1}
+  antenna k_j:  avoid obstacles; [keep agent, if closest];
+                keep next k_{j+1}; keep prev k_{j-1}
   robot:        avoid obstacles; [stay in the attached antenna's comfort zone, near its limit]; goal
 
 Taken literally, "keep next" above "keep prev" lets a robot chasing an unreachable goal drag the
@@ -111,7 +112,8 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     lo = tuning.spread * d_min
     return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
             for j, h in known.items()
-            if now - h.t <= tuning.stale_after and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
+            if now - h.t <= tuning.stale_after
+            and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
 
 
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
@@ -120,7 +122,8 @@ def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) 
 
 
 def antenna_levels(
-    me: int, p: Vec, now: float, known: Mapping[int, Heard], order: Sequence[int], agent_link: int | None,
+    me: int, p: Vec, now: float, known: Mapping[int, Heard], order: Sequence[int],
+    agent_link: int | None,
     agent: int, limits: Mapping[int, Limits], walls: Sequence[Segment], gain: float,
     tuning: Tuning,
 ) -> list[list[Task]]:

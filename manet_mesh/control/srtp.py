@@ -29,7 +29,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from manet_mesh.control.tasks import DistanceTask, LineTask, PositionTask, Row, Task, Vec
+from manet_mesh.control.tasks import DistanceTask, Row, Task, Vec
 
 SINGULAR_EPS = 0.1  # singular value below which a level's inverse is damped [1]
 DAMPING_MAX = 0.1  # damping at a fully singular level, lambda_max [1]

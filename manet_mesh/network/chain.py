@@ -14,6 +14,7 @@ whoever owns the chain (the supervisor, or the election protocol) and is documen
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -65,7 +66,7 @@ def chain_is_connected(positions: FloatArray, r_max: FloatArray, chain: Chain) -
     """Every consecutive pair of base + chain is within radio range both ways."""
     p = np.asarray(positions, dtype=np.float64)
     hops = (0, *chain)
-    for a, b in zip(hops, hops[1:], strict=False):
+    for a, b in itertools.pairwise(hops):
         d = math.hypot(float(p[a, 0] - p[b, 0]), float(p[a, 1] - p[b, 1]))
         if d > min(float(r_max[a]), float(r_max[b])):
             return False
@@ -77,14 +78,18 @@ class ChainDecision:
     """One step's outcome of Section 3.2."""
 
     order: Chain  # antennas from the base outward
-    agent_link: int  # antenna the agent attaches to
+    agent_link: int | None  # antenna the agent attaches to (None: no antenna chained)
     complete: bool  # the greedy pass chained every antenna (else `order` was kept)
 
 
-def virtual_chain(positions: FloatArray, r_max: FloatArray, previous: Chain | None) -> ChainDecision:
+def virtual_chain(
+    positions: FloatArray, r_max: FloatArray, previous: Chain | None
+) -> ChainDecision:
     """Section 3.2 steps 1-4: the new greedy chain when complete, else the previous one."""
     n = np.asarray(positions).shape[0] - 2
     fresh = greedy_chain(positions, r_max)
     complete = len(fresh) == n
     order = fresh if complete or previous is None else previous
-    return ChainDecision(order, closest_antenna(positions, order or fresh), complete)
+    candidates = order or fresh
+    link = closest_antenna(positions, candidates) if candidates else None
+    return ChainDecision(order, link, complete)
