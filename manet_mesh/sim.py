@@ -84,7 +84,8 @@ def simulate(
              for i in range(n_nodes)]
     names = node_names(scenario)
     r_max = np.array([s.r_max for s in scenario.nodes])
-    sup = Supervisor(r_max)
+    v_max = max(s.v_max for s in scenario.nodes)
+    sup = Supervisor(r_max, margin=2.0 * v_max * scenario.T if tuning.chain_margin else 0.0)
     view, reason = sup.update(start)
     chains = [(0.0, view)]
     events: list[Event] = []

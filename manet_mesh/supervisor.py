@@ -27,12 +27,18 @@ from manet_mesh.node import ChainView
 @dataclass
 class Supervisor:
     r_max: NDArray[np.float64]  # per node [m]
+    margin: float = 0.0  # a new chain's links must be this much shorter than r_max [m]
     view: ChainView | None = None
 
     def update(self, positions: NDArray[np.float64]) -> tuple[ChainView, str | None]:
-        """This step's chain, and a reason string when it changed (a new epoch)."""
+        """This step's chain, and a reason string when it changed (a new epoch).
+
+        A new greedy chain whose links come within `margin` of r_max is not adopted while the
+        previous chain holds: the decision takes effect a step later, after both ends of a
+        link may have moved v_max T apart, and a link taken at 23.4 m of 24 broke that way.
+        """
         prev = self.view.order if self.view is not None else None
-        decision = virtual_chain(positions, self.r_max, prev)
+        decision = virtual_chain(positions, self.r_max - self.margin, prev)
         order, link = decision.order, decision.agent_link
         reason = "greedy chain of every antenna" if decision.complete else "kept previous"
         if not decision.complete and not chain_is_connected(positions, self.r_max, order):

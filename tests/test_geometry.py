@@ -62,18 +62,22 @@ def test_closest_point_cases() -> None:
     assert closest_point_on_segment(7.0, 0.0, seg) == pytest.approx((7.0, 0.0, 0.0))  # on it
     # A degenerate (zero-length) segment is its point.
     assert closest_point_on_segment(4.0, 5.0, (1.0, 1.0, 1.0, 1.0)) == pytest.approx(
-        (1.0, 1.0, 5.0))
+        (1.0, 1.0, 5.0)
+    )
 
 
-@given(st.lists(st.tuples(coord, coord), min_size=1, max_size=6),
-       st.lists(segment, min_size=0, max_size=5))
+@given(
+    st.lists(st.tuples(coord, coord), min_size=1, max_size=6),
+    st.lists(segment, min_size=0, max_size=5),
+)
 def test_vectorised_distances_match_scalar(points: list, segs: list) -> None:
     d = point_segment_distances(np.array(points), as_segment_array(segs))
     assert d.shape == (len(points), len(segs))
     for i, (px, py) in enumerate(points):
         for j, seg in enumerate(segs):
-            assert d[i, j] == pytest.approx(closest_point_on_segment(px, py, seg)[2],
-                                            rel=1e-9, abs=1e-9)
+            assert d[i, j] == pytest.approx(
+                closest_point_on_segment(px, py, seg)[2], rel=1e-9, abs=1e-9
+            )
 
 
 def test_distances_shapes_and_single_point() -> None:
@@ -130,8 +134,15 @@ def test_moves_cross_agrees_with_segments_cross_generic(p: tuple, q: tuple) -> N
     scale = 1.0 + max(map(abs, (*p, *q)))
     # Keep away from the measure-zero near-touching configurations where the two formulas
     # may legitimately round differently; exact degenerate cases are the grid test's job.
-    assume(min(abs(_orient(a, b, c)), abs(_orient(a, b, d)),
-               abs(_orient(c, d, a)), abs(_orient(c, d, b))) > 1e-6 * scale**2)
+    assume(
+        min(
+            abs(_orient(a, b, c)),
+            abs(_orient(a, b, d)),
+            abs(_orient(c, d, a)),
+            abs(_orient(c, d, b)),
+        )
+        > 1e-6 * scale**2
+    )
     assert _cross_via_moves(p, q) == segments_cross(p, q)
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, LineTask, PositionTask, Task, Vec
-from manet_mesh.geometry import Segment, closest_point_on_segment
+from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
 
 PriorityMode = Literal["anchored", "paper"]
 
@@ -45,6 +45,8 @@ class Tuning:
     smoothing_gain: float = 0.5  # [1/s]
     spares_advance: bool = True  # antennas beyond the agent's antenna move toward the agent
     advance_to: float = 1.5  # ... until within this many d_min of it [1]
+    chain_margin: bool = True  # new chains keep 2 v_max T below r_max (supervisor.py)
+    detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
     spread: float = 2.0  # lowest priority: keep this many d_min from other bodies [1]
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
 
@@ -52,7 +54,8 @@ class Tuning:
     def literal(cls) -> Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
         return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper", smoothing=False,
-                   spares_advance=False)
+                   spares_advance=False, detour=False, spread=1.0,
+                   chain_margin=False)
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,30 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
             and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
 
 
+def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float,
+                 gain: float, tuning: Tuning) -> list[Task]:
+    """Below the pull: slide along a wall that blocks the straight way to `target`.
+
+    Pulled straight at a wall, a node stops dead on it: the pull has no component along the
+    wall for the null space to keep (a local minimum of any local obstacle avoidance).  When
+    the segment p -> target crosses a wall the node is pressed against, it heads for that
+    wall's end with the shorter way round; obstacle avoidance keeps it off the wall meanwhile.
+    """
+    if not tuning.detour:
+        return []
+    best: tuple[float, Vec] | None = None
+    for seg in walls:
+        if closest_point_on_segment(p[0], p[1], seg)[2] > clearance + 1.0:
+            continue
+        if not segments_cross((p[0], p[1], target[0], target[1]), seg):
+            continue
+        for end in ((seg[0], seg[1]), (seg[2], seg[3])):
+            way = math.dist(p, end) + math.dist(end, target)
+            if best is None or way < best[0]:
+                best = (way, end)
+    return [] if best is None else [PositionTask("detour", best[1], gain)]
+
+
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
     """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
     return DistanceTask(name, h.pos, 0.0, hi, gain, _away_from(me, other), h.vel)
@@ -162,8 +189,10 @@ def antenna_levels(
             advance.append(DistanceTask("advance", known[agent].pos, 0.0,
                                         tuning.advance_to * own.d_min, gain,
                                         _away_from(me, agent)))
-        return [avoid, keep_prev, advance, spread_tasks(me, p, now, known, own.d_min, gain,
-                                                        tuning)]
+        detour = detour_tasks(p, known[agent].pos, walls, own.d_min, gain, tuning) if (
+            agent in known) else []
+        return [avoid, keep_prev, advance, detour,
+                spread_tasks(me, p, now, known, own.d_min, gain, tuning)]
     outward = agent if pos == hook else order[pos + 1]
     pull: list[Task] = []
     if outward in known:
@@ -174,8 +203,10 @@ def antenna_levels(
     if tuning.smoothing and prev in known and outward in known:
         smooth.append(LineTask("straighten", known[prev].pos, known[outward].pos,
                                tuning.smoothing_gain))
-    return [avoid, keep_prev, pull, smooth, spread_tasks(me, p, now, known, own.d_min, gain,
-                                                         tuning)]
+    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning) if (
+        outward in known) else []
+    return [avoid, keep_prev, pull, smooth, detour,
+            spread_tasks(me, p, now, known, own.d_min, gain, tuning)]
 
 
 def robot_levels(

@@ -33,7 +33,7 @@ from manet_mesh.control.tasks import DistanceTask, Row, Task, Vec
 
 SINGULAR_EPS = 0.1  # singular value below which a level's inverse is damped [1]
 DAMPING_MAX = 0.1  # damping at a fully singular level, lambda_max [1]
-RANK_TOL = 1e-9  # residual norm under which a row adds no new constrained direction [1]
+RANK_TOL = 0.05  # sin(angle) under which a row adds no new constrained direction [1]
 
 
 def damped_solve(rows: Sequence[Row]) -> Vec:
