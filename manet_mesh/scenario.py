@@ -245,7 +245,7 @@ def _agent(top: _Fields, defaults: dict[str, float]) -> tuple[AgentSpec, dict[st
     if route[-1].kind != "goal":
         raise ag.err("route", "the last route entry must be a goal, not a via-point")
     spec = AgentSpec(
-        kind=kind,
+        kind="robot" if kind == "robot" else "human",
         start=ag.point("start"),
         clearance=ag.number("clearance", 10.0, lo=0.0),
         goal_tolerance=ag.number("goal_tolerance", 1.0, lo=0.0, strict_lo=True),

@@ -157,20 +157,30 @@ def test_bridge_may_go_around_a_one_way_link() -> None:
 
 
 def test_path_redundancy_counts_two_disjoint_routes() -> None:
-    # base, antennas above/below the axis, agent: two 2-hop routes each way, no direct link
-    pos = np.array([[0.0, 0.0], [10.0, 5.0], [10.0, -5.0], [20.0, 0.0]])
-    r = np.full(4, 12.0)
+    # base, antennas above/below the axis (14 m apart: not linked), agent: two 2-hop routes
+    # each way, no direct link and no longer walk, whatever the number of hops counted
+    pos = np.array([[0.0, 0.0], [10.0, 7.0], [10.0, -7.0], [20.0, 0.0]])
+    r = np.full(4, 13.0)
     assert path_redundancy(pos, r) == (2, 2)
+    c = communication_matrix(radio_graph(pos, r), hops=3)
+    assert (c[0, 3], c[3, 0]) == (2, 2)
 
 
-def test_path_redundancy_direct_link_and_asymmetry() -> None:
-    pos = np.array([[0.0, 0.0], [10.0, 5.0], [10.0, -5.0], [20.0, 0.0]])
-    # agent hears the base directly (r = 21 for the agent only): one 1-hop walk back, plus
-    # agent -> base -> a_i? no (that ends at a_i); agent -> a_i -> base: 2 more
-    r = np.array([12.0, 12.0, 12.0, 21.0])
-    fwd, back = path_redundancy(pos, r)
-    assert fwd == 2  # base -> a1/a2 -> agent
-    assert back == 3  # agent -> base, agent -> a1 -> base, agent -> a2 -> base
+def test_walk_counts_with_a_direct_one_way_link() -> None:
+    pos = np.array([[0.0, 0.0], [10.0, 7.0], [10.0, -7.0], [20.0, 0.0]])
+    r = np.array([13.0, 13.0, 13.0, 21.0])  # the agent hears the base directly, not back
+    g = radio_graph(pos, r)
+    assert g[3, 0] and not g[0, 3]
+    c2 = communication_matrix(g, hops=2)
+    assert c2[0, 3] == 2  # base -> a1/a2 -> agent
+    assert c2[3, 0] == 3  # agent -> base, agent -> a1 -> base, agent -> a2 -> base
+    c3 = communication_matrix(g, hops=3)
+    assert c3[0, 3] == 2  # no 3-hop walk forward
+    # back adds agent -> base -> a_i -> base and agent -> a_i -> agent -> base
+    assert c3[3, 0] == 3 + 4
+    # path_redundancy reports exactly C's two entries
+    c = communication_matrix(g)
+    assert path_redundancy(pos, r) == (int(c[0, 3]), int(c[3, 0]))
 
 
 def test_path_redundancy_sees_the_straight_chain() -> None:

@@ -304,6 +304,15 @@ def test_override_index_out_of_range(index: int) -> None:
     rejects(doc(antennas__override=[{"index": index, "r_max": 30.0}]), "antennas.override[0].index")
 
 
+def test_duplicate_override_index_is_rejected() -> None:
+    """Two override tables for one antenna: the first would be silently discarded (antenna 2
+    would run with r_max 24, not 30), so the file must be refused, naming the second."""
+    data = doc(
+        antennas__override=[{"index": 2, "r_max": 30.0}, {"index": 2, "d_min": 4.0}],
+    )
+    rejects(data, "antennas.override[1].index")
+
+
 def test_override_must_stay_consistent() -> None:
     rejects(doc(antennas__override=[{"index": 1, "d_min": 20.0}]), "antennas.override[0].d_max")
 

@@ -176,12 +176,13 @@ def antenna_levels(
                                    lim(prev, tuning.anchor_margin), gain))
     if tuning.priorities == "paper":  # Section 3.1 literally, nothing added
         nxt = order[pos + 1] if pos + 1 < len(order) else None
-        keep_next = [link_task("keep-next", me, nxt, known[nxt],
-                               lim(nxt, tuning.follow_margin), gain)
-                     for _ in (0,) if nxt is not None and nxt in known]
-        keep_agent = [link_task("keep-agent", me, agent, known[agent],
-                                lim(agent, tuning.follow_margin), gain)
-                      for _ in (0,) if agent_link == me and agent in known]
+        keep_next: list[Task] = [
+            link_task("keep-next", me, nxt, known[nxt], lim(nxt, tuning.follow_margin), gain)
+            for _ in (0,) if nxt is not None and nxt in known]
+        keep_agent: list[Task] = [
+            link_task("keep-agent", me, agent, known[agent], lim(agent, tuning.follow_margin),
+                      gain)
+            for _ in (0,) if agent_link == me and agent in known]
         return [avoid, keep_agent, keep_next, keep_prev]
     if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
         advance: list[Task] = []

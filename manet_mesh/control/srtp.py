@@ -52,14 +52,14 @@ def damped_solve(rows: Sequence[Row]) -> Vec:
     half_tr = 0.5 * (a + c)
     disc = math.hypot(0.5 * (a - c), b)
     l1, l2 = half_tr + disc, max(half_tr - disc, 0.0)
-    if abs(b) > 1e-15:
-        ex, ey = l1 - c, b
-        norm = math.hypot(ex, ey)
+    # Eigenvector of l1 from the row of (M - l1 I) without cancellation: l1 - c >= disc when
+    # a >= c, l1 - a >= disc otherwise (a naive (l1 - c, b) loses every digit when b ~ 0).
+    ex, ey = (l1 - c, b) if a >= c else (b, l1 - a)
+    norm = math.hypot(ex, ey)
+    if norm > 0.0:
         ex, ey = ex / norm, ey / norm
-    elif a >= c:
+    else:  # isotropic (or zero) normal matrix: any orthonormal basis
         ex, ey = 1.0, 0.0
-    else:
-        ex, ey = 0.0, 1.0
     vx = vy = 0.0
     for lam_sq, ux, uy in ((l1, ex, ey), (l2, -ey, ex)):
         s = math.sqrt(lam_sq)

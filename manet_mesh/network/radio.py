@@ -31,12 +31,15 @@ def radio_graph(positions: FloatArray, r_max: FloatArray) -> BoolArray:
 
 
 def communication_matrix(g: BoolArray, hops: int | None = None) -> NDArray[np.int64]:
-    """C = G + G^2 + ... + G^hops (eq. 11); hops defaults to N - 2 = n, the antenna count.
+    """C = G + G^2 + ... + G^hops (eq. 11); hops defaults to N - 1 = n + 1.
 
-    Entries count walks (the paper's "crude measurement of the degree of redundancy").
+    The paper sums to G^n, but the path from the base through all n antennas to the agent has
+    n + 1 hops, so G^n alone misses it (found by the reachability cross-check test); N - 1 is
+    the longest simple path among N nodes.  Entries count walks (the paper's "crude
+    measurement of the degree of redundancy").
     """
     gi = np.asarray(g, dtype=np.int64)
-    n_hops = max(1, gi.shape[0] - 2) if hops is None else hops
+    n_hops = max(1, gi.shape[0] - 1) if hops is None else hops
     c = np.zeros_like(gi)
     power = np.eye(gi.shape[0], dtype=np.int64)
     for _ in range(n_hops):
