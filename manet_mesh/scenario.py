@@ -281,10 +281,14 @@ def parse_scenario(data: dict[str, Any], source: str) -> Scenario:
     square = ant.number("square", 50.0, lo=0.0, strict_lo=True)
     center = ant.point("center", [0.0, 0.0])
     per_antenna = [dict(defaults) for _ in range(count)]
+    overridden: set[int] = set()
     for ov in ant.table_list("override"):
         idx = ov.integer("index", lo=1)
         if idx > count:
             raise ov.err("index", f"expected an antenna index 1..{count}, got {idx}")
+        if idx in overridden:
+            raise ov.err("index", f"antenna {idx} is overridden twice; merge the two tables")
+        overridden.add(idx)
         per_antenna[idx - 1] = _limits(ov, defaults)
         ov.done()
     ant.done()

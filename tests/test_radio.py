@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -67,6 +67,8 @@ def test_radio_graph_matches_pairwise_definition(cfg: tuple) -> None:
 
 
 @given(configurations())
+@example(cfg=(np.array([[0.0, 22.0], [22.0, 0.0], [22.0, 22.0]]), np.full(3, 30.0)))  # 2 hops
+@example(cfg=(np.column_stack([np.arange(8) * 10.0, np.zeros(8)]), np.full(8, 12.0)))
 def test_communication_matrix_agrees_with_reachability(cfg: tuple) -> None:
     """Eq. (11) with its default number of hops: c_ij > 0 iff j is reachable from i."""
     pos, r = cfg

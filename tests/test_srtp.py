@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from manet_mesh.control import srtp
 from manet_mesh.control.srtp import compose, damped_solve, saturate, solve
-from manet_mesh.control.tasks import DistanceTask, LineTask, PositionTask, Row
+from manet_mesh.control.tasks import DistanceTask, PositionTask, Row
 
 FloatArray = NDArray[np.float64]
 
@@ -381,9 +381,9 @@ def test_obstacle_and_comfort_in_priority_order_report_active_names() -> None:
     wall = DistanceTask("avoid-wall-0", (0.0, -9.0), 10.0, math.inf, K)  # 1 m inside
     keep = DistanceTask("keep-prev", (0.0, 20.0), 0.0, 16.0, K)  # 4 m too far
     far = DistanceTask("avoid-3", (50.0, 50.0), 6.0, math.inf, K)  # irrelevant
-    line = LineTask("straighten", (-1.0, 0.0), (1.0, 0.0), K)
-    sol = solve([[wall, far], [keep], [line]], p, 10.0)
-    assert sol.active == ("avoid-wall-0", "keep-prev", "straighten")
+    hold = PositionTask("goal", p, K)  # always active, asks for no motion
+    sol = solve([[wall, far], [keep], [hold]], p, 10.0)
+    assert sol.active == ("avoid-wall-0", "keep-prev", "goal")
     # both push +y; the wall's rate K*1 = 0.5 governs y exactly, keep-prev is projected out
     assert sol.v_raw == pytest.approx((0.0, 0.5))
 

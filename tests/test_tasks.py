@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from manet_mesh.control.tasks import DistanceTask, LineTask, PositionTask
+from manet_mesh.control.tasks import DistanceTask, PositionTask
 
 coord = st.floats(min_value=-100.0, max_value=100.0, allow_nan=False, allow_infinity=False)
 point = st.tuples(coord, coord)
@@ -40,28 +40,6 @@ def test_distance_jacobian_matches_central_differences(p: tuple, q: tuple) -> No
     assert math.hypot(jx, jy) == pytest.approx(1.0, abs=1e-12)
     # and it points away from q
     assert jx * (p[0] - q[0]) + jy * (p[1] - q[1]) > 0
-
-
-@given(point, point, point)
-def test_line_jacobian_matches_central_differences(p: tuple, a: tuple, b: tuple) -> None:
-    assume(math.dist(a, b) > 1e-2)
-    task = LineTask("line", a, b, 0.5)
-    jx, jy = task.jacobian(p)
-    gx, gy = central_gradient(task.value, p)
-    assert jx == pytest.approx(gx, abs=1e-6)
-    assert jy == pytest.approx(gy, abs=1e-6)
-    assert task.value(a) == pytest.approx(0.0, abs=1e-9)
-    assert task.value(b) == pytest.approx(0.0, abs=1e-9)
-    (row,) = task.rows(p)
-    assert (row.jx, row.jy) == (jx, jy)
-    assert row.rate == pytest.approx(-0.5 * task.value(p))
-
-
-def test_degenerate_line_has_no_row() -> None:
-    task = LineTask("line", (1.0, 2.0), (1.0, 2.0), 0.5)
-    assert task.rows((5.0, 5.0)) == ()
-    assert task.jacobian((5.0, 5.0)) == (0.0, 0.0)
-    assert task.value((5.0, 5.0)) == 0.0
 
 
 @given(point, point, gain)

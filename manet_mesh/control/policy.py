@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from manet_mesh.control.tasks import DistanceTask, LineTask, PositionTask, Task, Vec
+from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
 from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
 
 PriorityMode = Literal["anchored", "paper"]
@@ -41,19 +41,17 @@ class Tuning:
     priorities: PriorityMode = "anchored"
     avoid_horizon: float = 3.0  # bodies/walls farther than bound + this are not tasks [m]
     stale_after: float = 1.0  # a body not heard for this long is out of radio range [s]
-    smoothing: bool = False  # slack antennas drift to the midpoint of their two neighbours
-    smoothing_gain: float = 0.5  # [1/s]
     spares_advance: bool = True  # antennas beyond the agent's antenna move toward the agent
     advance_to: float = 1.5  # ... until within this many d_min of it [1]
     chain_margin: bool = True  # new chains keep 2 v_max T below r_max (supervisor.py)
     detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
-    spread: float = 2.0  # lowest priority: keep this many d_min from other bodies [1]
+    spread: float = 1.8  # lowest priority: keep this many d_min from other bodies [1]
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
 
     @classmethod
     def literal(cls) -> Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
-        return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper", smoothing=False,
+        return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper",
                    spares_advance=False, detour=False, spread=1.0,
                    chain_margin=False)
 
@@ -184,30 +182,29 @@ def antenna_levels(
                       gain)
             for _ in (0,) if agent_link == me and agent in known]
         return [avoid, keep_agent, keep_next, keep_prev]
+    spread = spread_tasks(me, p, now, known, own.d_min, gain, tuning)
     if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
-        advance: list[Task] = []
-        if tuning.spares_advance and agent in known:
-            advance.append(DistanceTask("advance", known[agent].pos, 0.0,
-                                        tuning.advance_to * own.d_min, gain,
-                                        _away_from(me, agent)))
-        detour = detour_tasks(p, known[agent].pos, walls, own.d_min, gain, tuning) if (
-            agent in known) else []
-        return [avoid, keep_prev, advance, detour,
-                spread_tasks(me, p, now, known, own.d_min, gain, tuning)]
+        if not tuning.spares_advance:
+            return [avoid, keep_prev, spread]
+        heard_agent = agent in known and now - known[agent].t <= tuning.stale_after
+        goal = agent if heard_agent else prev  # out of the agent's range: close up the chain
+        if goal not in known:
+            return [avoid, keep_prev, spread]
+        advance: list[Task] = [DistanceTask("advance", known[goal].pos, 0.0,
+                                            tuning.advance_to * own.d_min, gain,
+                                            _away_from(me, goal))]
+        detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning)
+        return [avoid, keep_prev, detour or advance, spread]
     outward = agent if pos == hook else order[pos + 1]
-    pull: list[Task] = []
-    if outward in known:
-        name = "keep-agent" if outward == agent else "keep-next"
-        pull.append(link_task(name, me, outward, known[outward],
-                              lim(outward, tuning.follow_margin), gain))
-    smooth: list[Task] = []
-    if tuning.smoothing and prev in known and outward in known:
-        smooth.append(LineTask("straighten", known[prev].pos, known[outward].pos,
-                               tuning.smoothing_gain))
-    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning) if (
-        outward in known) else []
-    return [avoid, keep_prev, pull, smooth, detour,
-            spread_tasks(me, p, now, known, own.d_min, gain, tuning)]
+    if outward not in known:
+        return [avoid, keep_prev, spread]
+    name = "keep-agent" if outward == agent else "keep-next"
+    pull: list[Task] = [link_task(name, me, outward, known[outward],
+                                  lim(outward, tuning.follow_margin), gain)]
+    # Pulling straight into a wall is pointless (the outward node's keep-prev, not this pull,
+    # keeps the link): go round the wall instead.
+    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning)
+    return [avoid, keep_prev, detour or pull, spread]
 
 
 def robot_levels(

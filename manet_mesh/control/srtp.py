@@ -97,7 +97,7 @@ def compose(levels: Sequence[Sequence[Row]]) -> Vec:
         for r in rows:
             rx, ry = _project_out(basis, r.jx, r.jy)
             n = math.hypot(rx, ry)
-            if n > RANK_TOL * max(1.0, math.hypot(r.jx, r.jy)):
+            if n > RANK_TOL * math.hypot(r.jx, r.jy):  # sin(angle to the span) > RANK_TOL
                 basis.append((rx / n, ry / n))
             if len(basis) >= 2:
                 break

@@ -104,39 +104,4 @@ class PositionTask:
         )
 
 
-@dataclass(frozen=True, slots=True)
-class LineTask:
-    """sigma = n . (p - a): signed offset from the line through a and b, sigma_d = 0.
-
-    Straightens a chain without shortening it: it moves a node across the line joining its
-    neighbours, never along it (J = n, the line's unit normal).  Degenerate (a == b): no row.
-    """
-
-    name: str
-    a: Vec  # [m]
-    b: Vec  # [m]
-    gain: float  # Lambda [1/s]
-
-    def normal(self) -> Vec | None:
-        dx, dy = self.b[0] - self.a[0], self.b[1] - self.a[1]
-        length = math.hypot(dx, dy)
-        if length < 1e-9:
-            return None
-        return -dy / length, dx / length
-
-    def value(self, p: Vec) -> float:
-        n = self.normal()
-        return 0.0 if n is None else n[0] * (p[0] - self.a[0]) + n[1] * (p[1] - self.a[1])
-
-    def jacobian(self, p: Vec) -> Vec:
-        n = self.normal()
-        return (0.0, 0.0) if n is None else n
-
-    def rows(self, p: Vec) -> tuple[Row, ...]:
-        n = self.normal()
-        if n is None:
-            return ()
-        return (Row(n[0], n[1], -self.gain * self.value(p)),)
-
-
-Task = DistanceTask | PositionTask | LineTask
+Task = DistanceTask | PositionTask

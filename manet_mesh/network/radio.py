@@ -2,9 +2,10 @@
 
 Indexing follows the paper: node 0 is the base station, 1..n the antennas, n+1 the agent.
 g_ij = 1 when p_j lies in the disk I_i of radius r_max_i around p_i (i can talk to j), so G
-is asymmetric when the radii differ.  C = G + G^2 + ... + G^n counts walks of at most n hops;
-it is exact but O(n^4), so it is kept for small swarms and as the oracle for the csgraph
-reachability used everywhere else.
+is asymmetric when the radii differ.  C = G + G^2 + ... (eq. 11, see communication_matrix for
+the number of hops) counts walks; it is exact but O(N^4) and its counts overflow int64 for
+dense swarms beyond ~18 nodes, so it is kept for small swarms and as the oracle for the
+csgraph reachability used everywhere else.
 """
 
 from __future__ import annotations
