@@ -26,17 +26,7 @@ def _sim(args: argparse.Namespace) -> int:
         sc = sc.with_seed(args.seed)
     out = Path(args.out) if args.out else default_out_dir(sc)
     art = run_and_log(sc, out, plots=not args.no_plots, progress=True)
-    s = art.summary
-    goals = ", ".join(f"{t:.1f}" for t in s["goal_times"]) or "none"
-    print(f"{sc.name} seed {sc.seed}: {s['steps']} steps, {s['sim_time']:.1f} s sim time")
-    print(f"  goals reached at [s]: {goals}; route done: {s['route_done']}")
-    print(f"  bridge (eq. 13) at every step: {s['bridge_every_step']}"
-          f" ({s['bridge_broken_steps']} steps broken); chain epochs: {s['chain_epochs']}")
-    print(f"  events: {json.dumps(s['events'])}")
-    print(f"  check of the log: {'all guarantees hold' if art.check_ok else 'FAILED'}"
-          f" (manet-mesh check {out})")
-    print(f"  wrote {out}/run.mcap, summary.json, check.json"
-          + ("" if args.no_plots else ", snapshots.png, timeseries.png"))
+    _print_summary(art.summary, out, not args.no_plots)
     return 0
 
 
@@ -45,10 +35,50 @@ def _one_seed(job: tuple[str, int]) -> dict[str, Any]:
     from manet_mesh.sim import simulate
 
     path, seed = job
-    result = simulate(load_scenario(path), seed=seed)
-    s = summarise(result)
-    return {k: s[k] for k in ("seed", "success", "route_done", "bridge_every_step",
-                              "goal_times", "final_distance_to_last_goal")}
+    return summarise(simulate(load_scenario(path), seed=seed))
+
+
+def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
+    goals = ", ".join(f"{t:.1f}" for t in s["goal_times"]) or "none"
+    print(f"{s['scenario']} seed {s['seed']}: {s['steps']} steps, {s['sim_time']:.1f} s sim time")
+    print(f"  goals reached at [s]: {goals}; route done: {s['route_done']}")
+    print(f"  bridge (eq. 13) at every step: {s['bridge_every_step']}"
+          f" ({s['bridge_broken_steps']} steps broken); chain epochs: {s['chain_epochs']}")
+    print(f"  events: {json.dumps(s['events'])}")
+    print(f"  check of the log: {'all guarantees hold' if s['check_ok'] else 'FAILED'}"
+          f" (manet-mesh check {out})")
+    print(f"  wrote {out}/run.mcap, summary.json, check.json"
+          + (", snapshots.png, timeseries.png" if plots else ""))
+
+
+def _launch(args: argparse.Namespace) -> int:
+    from manet_mesh.launcher import LaunchOptions, run_launch
+    from manet_mesh.network.link import LinkParams
+    from manet_mesh.runlog.merge import merge_run
+    from manet_mesh.runner import default_out_dir, post_process
+
+    sc = load_scenario(args.scenario)
+    if args.seed is not None:
+        sc = sc.with_seed(args.seed)
+    try:
+        link = LinkParams(tc=args.tc, jitter=args.jitter, jitter_kind=args.jitter_kind,
+                          loss=args.loss, los=args.los)
+    except ValueError as exc:
+        print(f"manet-mesh launch: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    warning = link.tc + link.jitter >= sc.T
+    if warning:
+        print(f"manet-mesh launch: warning: T_c + jitter = {link.tc + link.jitter:g} s >= "
+              f"T = {sc.T:g} s (the paper requires T > T_c)", file=sys.stderr)
+    out = Path(args.out) if args.out else default_out_dir(sc)
+    opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration)
+    status, la = run_launch(sc, out, opts)
+    report = merge_run(out, extra_events=la.events)
+    if report.truncated:
+        print(f"  truncated node logs (recovered up to the cut): {report.truncated}")
+    summary = post_process(out, plots=not args.no_plots)
+    _print_summary(summary, out, not args.no_plots)
+    return status
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -94,6 +124,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_sim)
+    p = sub.add_parser("launch", help="the swarm as separate processes over Zenoh")
+    p.add_argument("scenario", help=scen_help)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speed", type=float, default=1.0, help="realtime: sim s per wall s")
+    p.add_argument("--tc", type=float, default=0.0, help="link latency T_c [s]")
+    p.add_argument("--jitter", type=float, default=0.0, help="link jitter [s]")
+    p.add_argument("--jitter-kind", choices=("constant", "uniform", "normal"),
+                   default="uniform")
+    p.add_argument("--loss", type=float, default=0.0, help="per-message drop probability")
+    p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
+    p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
+    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_launch)
     p = sub.add_parser("sweep", help="success rate over random initialisations")
     p.add_argument("scenario", help=scen_help)
     p.add_argument("--seeds", type=int, default=50, help="number of seeds (default 50)")

@@ -60,6 +60,7 @@ class Node:
     waiting: bool = False
     slow_steps: int = 0
     held: bool = False  # last step's motion was pinned by avoidance and the base-side link
+    done_at: float | None = None  # agent: sim time its route was completed [s]
 
     def __post_init__(self) -> None:
         spec = self.scenario.nodes[self.index]
@@ -117,6 +118,8 @@ class Node:
                                 else "via_reached",
                                 f"{wp.kind} {self.waypoint} at [{wp.pos[0]:g}, {wp.pos[1]:g}]"))
             self.waypoint += 1
+        if self.done_at is None:
+            self.done_at = t
         return None
 
     def _robot(self, t: float, chain: ChainView) -> StepOutput:

@@ -14,10 +14,12 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from manet_mesh.analysis.check import check_run
+import numpy as np
+
+from manet_mesh.analysis.check import CheckReport, bridge_series, check_run
 from manet_mesh.analysis.plots import plot_snapshots, plot_timeseries
 from manet_mesh.control.policy import Tuning
-from manet_mesh.runlog.reader import read_run
+from manet_mesh.runlog.reader import RunData, read_run
 from manet_mesh.runlog.writer import RunLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.sim import SimResult, simulate
@@ -31,31 +33,63 @@ def default_out_dir(scenario: Scenario) -> Path:
 
 
 def summarise(result: SimResult) -> dict[str, Any]:
-    """The numbers a user looks at first, from the simulation itself."""
+    """The sweep's per-seed numbers, straight from a simulation (no log)."""
     sc = result.scenario
-    agent = result.pos[:, -1, :]
-    last = sc.agent.route[-1].pos
-    tail = result.t >= result.t[-1] - 30.0 + 1e-9
-    speeds = [math.hypot(*v) for v in result.vel[tail, -1, :]]
-    kinds: dict[str, int] = {}
-    for ev in result.events:
-        kinds[ev.kind] = kinds.get(ev.kind, 0) + 1
     return {
-        "scenario": sc.name,
         "seed": result.seed,
-        "sim_time": float(result.t[-1]),
-        "steps": len(result.t),
+        "success": result.success,
         "route_done": result.route_done,
-        "goal_times": result.goal_times,
         "bridge_every_step": bool(result.bridge.all()),
-        "bridge_broken_steps": int((~result.bridge).sum()),
+        "goal_times": result.goal_times,
+        "final_distance_to_last_goal": math.dist(result.pos[-1, -1], sc.agent.route[-1].pos),
+    }
+
+
+def summarise_run(run: RunData, report: CheckReport) -> dict[str, Any]:
+    """The numbers a user looks at first, derived from the run log alone (sim or launch)."""
+    sc = run.scenario
+    agent = run.pos[:, -1, :]
+    goals = [g for g in sc["agent"]["goals"] if g["kind"] == "goal"]
+    goal_times = [float(e["t"]) for e in run.events if e["kind"] == "goal_reached"]
+    last = goals[-1]["pos"] if goals else sc["agent"]["goals"][-1]["pos"]
+    tail = run.t >= run.t[-1] - 30.0 + 1e-9
+    speeds = np.hypot(run.vel[tail, -1, 0], run.vel[tail, -1, 1])
+    bridge = bridge_series(run)
+    kinds: dict[str, int] = {}
+    for ev in run.events:
+        kinds[ev["kind"]] = kinds.get(ev["kind"], 0) + 1
+    return {
+        "scenario": sc["name"],
+        "seed": sc["seed"],
+        "sim_time": float(run.t[-1]),
+        "steps": len(run.t),
+        "route_done": len(goal_times) >= len(goals),
+        "goal_times": goal_times,
+        "bridge_every_step": bool(bridge.all()),
+        "bridge_broken_steps": int((~bridge).sum()),
         "final_agent_pos": [float(agent[-1, 0]), float(agent[-1, 1])],
         "final_distance_to_last_goal": math.dist(agent[-1], last),
-        "agent_max_speed_last_30s": max(speeds) if speeds else 0.0,
-        "chain_epochs": result.chains[-1][1].epoch + 1,
+        "agent_max_speed_last_30s": float(np.nanmax(speeds)) if speeds.size else 0.0,
+        "chain_epochs": len({c["epoch"] for c in run.chains}),
         "events": kinds,
-        "success": result.success,
+        "check_ok": report.ok,
+        "truncated_log": run.truncated,
     }
+
+
+def post_process(out: Path, *, plots: bool = True) -> dict[str, Any]:
+    """summary.json, check.json and the plots of the run log in `out`."""
+    run = read_run(out)
+    report = check_run(run)
+    summary = summarise_run(run, report)
+    with (out / "summary.json").open("w") as fh:
+        json.dump(summary, fh, indent=2)
+    with (out / "check.json").open("w") as fh:
+        json.dump(report.to_dict(), fh, indent=2)
+    if plots:
+        plot_snapshots(run, out / "snapshots.png")
+        plot_timeseries(run, out / "timeseries.png")
+    return summary
 
 
 @dataclass
@@ -94,18 +128,8 @@ def run_and_log(
     meta = {"scenario": sc.name, "seed": str(sc.seed), "mode": "sim"}
     with RunLogWriter(out, metadata=meta, scene_every=max(1, round(1.0 / sc.T))) as log:
         log.scenario(sc.to_record())
-        result = simulate(sc, tuning=tuning, recorder=log, progress=tick)
+        simulate(sc, tuning=tuning, recorder=log, progress=tick)
     if bar is not None:
         bar.close()
-    summary = summarise(result)
-    run = read_run(out)
-    report = check_run(run)
-    summary["check_ok"] = report.ok
-    with (out / "summary.json").open("w") as fh:
-        json.dump(summary, fh, indent=2)
-    with (out / "check.json").open("w") as fh:
-        json.dump(report.to_dict(), fh, indent=2)
-    if plots:
-        plot_snapshots(run, out / "snapshots.png")
-        plot_timeseries(run, out / "timeseries.png")
-    return RunArtefacts(out, summary, report.ok)
+    summary = post_process(out, plots=plots)
+    return RunArtefacts(out, summary, bool(summary["check_ok"]))

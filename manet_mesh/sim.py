@@ -64,6 +64,11 @@ class SimResult:
         return self.route_done and bool(self.bridge.all())
 
 
+def stop_now(done_at: float | None, t: float, linger: float) -> bool:
+    """The run ends `linger` after the agent completed its route (every process agrees)."""
+    return done_at is not None and t - done_at >= linger - 1e-9
+
+
 def node_names(scenario: Scenario) -> list[str]:
     return [n.name for n in scenario.nodes]
 
@@ -106,12 +111,13 @@ def simulate(
     all_pos: list[list[tuple[float, float]]] = []
     all_vel: list[list[tuple[float, float]]] = []
     bridge: list[bool] = []
-    done_at: float | None = None
     connected = True
     agent = nodes[-1]
     goal_times: list[float] = []
     for k in range(steps):
         t = k * scenario.T
+        if stop_now(agent.done_at, t, scenario.linger):
+            break  # decided from what every node knows at t_k (the agent's last pose)
         pos = np.array([nd.pos for nd in nodes])
         for j, sender in enumerate(nodes):  # 1. broadcast within the sender's radio disk
             for i, receiver in enumerate(nodes):
@@ -146,10 +152,6 @@ def simulate(
             view = new_view
         if progress is not None:
             progress(t)
-        if agent.route_done and done_at is None:
-            done_at = t
-        if done_at is not None and t - done_at >= scenario.linger - 1e-9:
-            break
         for nd in nodes:  # 4. integrate
             nd.integrate()
     return SimResult(scenario, np.array(ts), np.array(all_pos), np.array(all_vel), chains,

@@ -313,3 +313,88 @@ def node_of_state_topic(topic: str) -> str | None:
         name = topic[len(STATE_PREFIX) : -len(STATE_SUFFIX)]
         return name or None
     return None
+
+
+# -- Per-node logs (OUT/nodes/<name>.mcap, docs/run-log-v1.md "Per-node logs") ----------------
+# Each node process writes its own log; the launcher merges them into run.mcap.  A node log
+# reuses the v1 records (/scenario, /nodes/<name>/state, /events; its chain records use
+# CHAIN_SCHEMA) and adds what only the node knows: what it sent, what it received and what the
+# link model decided, and what its controller used at each step.
+
+NODE_LOG_VERSION: Final = "1"
+NODE_METADATA_NAME: Final = "manet-mesh-node"
+NODE_LEAVES: Final = ("state", "tx", "rx", "used", "chain")  # /nodes/<name>/<leaf>
+# Event kinds of the process mode, in addition to EVENT_KINDS (readers accept any kind).
+NODE_EVENT_KINDS: Final = ("malformed_message", "peer_lost", "peer_bye", "node_lost",
+                           "log_truncated")
+
+
+def node_topic(name: str, leaf: str) -> str:
+    """/nodes/<name>/<leaf> of a node log (leaf one of NODE_LEAVES)."""
+    return f"{STATE_PREFIX}{name}/{leaf}"
+
+
+TX_SCHEMA: Final[dict[str, Any]] = {
+    "$schema": _DRAFT,
+    "title": "manet_mesh.NodeTx",
+    "description": "A message the node published (topic /nodes/<name>/tx of a node log).",
+    "type": "object",
+    "required": ["t", "type", "seq", "bytes"],
+    "properties": {
+        "t": _time_field(),
+        "type": {"type": "string", "minLength": 1, "description": "message type, e.g. pose"},
+        "seq": {"type": "integer", "minimum": 0, "description": "sender's sequence number"},
+        "bytes": {"type": "integer", "minimum": 0, "description": "encoded size [B]"},
+    },
+    "additionalProperties": True,
+}
+
+RX_SCHEMA: Final[dict[str, Any]] = {
+    "$schema": _DRAFT,
+    "title": "manet_mesh.NodeRx",
+    "description": "A message the node received and the link model's decision on it "
+    "(topic /nodes/<name>/rx of a node log).",
+    "type": "object",
+    "required": ["t", "src", "type", "seq", "t_send", "delivered", "reason", "delay"],
+    "properties": {
+        "t": _time_field(),
+        "src": {"type": "string", "description": "sending node"},
+        "type": {"type": "string", "minLength": 1},
+        "seq": {"type": "integer", "minimum": 0},
+        "t_send": {"type": "number", "description": "sender's sim time at sending [s]"},
+        "delivered": {"type": "boolean", "description": "the link model let it through"},
+        "reason": {"type": "string", "description": "in range, out of range, lost, stale seq"},
+        "delay": {"type": ["number", "null"], "description": "link delay [s]; null if dropped"},
+    },
+    "additionalProperties": True,
+}
+
+USED_SCHEMA: Final[dict[str, Any]] = {
+    "$schema": _DRAFT,
+    "title": "manet_mesh.NodeUsed",
+    "description": "What the node's controller used at one step "
+    "(topic /nodes/<name>/used of a node log).",
+    "type": "object",
+    "required": ["t", "step", "neighbours", "active", "compute_us", "deadline_missed"],
+    "properties": {
+        "t": _time_field(),
+        "step": {"type": "integer", "minimum": 0},
+        "neighbours": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "required": ["name", "age"],
+                "properties": {
+                    "name": {"type": "string"},
+                    "age": {"type": "number", "description": "age of the pose used [s]"},
+                },
+                "additionalProperties": True,
+            },
+            "description": "the neighbour poses the step used",
+        },
+        "active": {"type": "array", "items": {"type": "string"}, "description": "task names"},
+        "compute_us": {"type": "number", "minimum": 0, "description": "step compute [us]"},
+        "deadline_missed": {"type": "boolean", "description": "the step overran its period"},
+    },
+    "additionalProperties": True,
+}

@@ -1,0 +1,187 @@
+"""`manet-mesh launch`: the swarm as separate OS processes, and everything around them.
+
+Processes you start, you stop: the nodes run in one process group of their own (the first
+child leads it), their PIDs are written to OUT/pids.json as soon as they run, and every exit
+path of the launcher (normal end, a failure, Ctrl-C, SIGTERM) ends the group: SIGTERM, then
+SIGKILL after a grace period.  If the launcher itself is SIGKILLed, each node notices that its
+parent is gone (PR_SET_PDEATHSIG and a parent-PID check) and exits.  A node that dies during
+the run is reported (a `node_lost` event with its exit status) and the run goes on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from manet_mesh.network.link import LinkParams
+from manet_mesh.scenario import Scenario
+
+GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
+
+
+@dataclass
+class LaunchOptions:
+    clock: str = "lockstep"
+    speed: float = 1.0
+    link: LinkParams = field(default_factory=LinkParams)
+    duration: float | None = None
+    startup_timeout: float = 120.0  # [wall s]
+    progress: bool = True
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    lost_reported: bool = False
+
+
+def free_port() -> int:
+    """A free loopback TCP port below 32768 (ephemeral ports start above and collide)."""
+    rng = random.Random()
+    for _ in range(200):
+        port = rng.randrange(20000, 32000)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError("no free loopback port in 20000-32000")
+
+
+def module_of(name: str) -> str:
+    return {"base": "agents.base_station", "agent": "agents.agent"}.get(name, "agents.antenna")
+
+
+class Launcher:
+    def __init__(self, scenario: Scenario, out: Path, opts: LaunchOptions) -> None:
+        self.sc, self.out, self.opts = scenario, out, opts
+        self.run_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+        self.port = free_port()
+        self.hub = f"tcp/127.0.0.1:{self.port}"
+        self.children: list[Child] = []
+        self.pgid: int | None = None
+        self.events: list[dict[str, Any]] = []
+        self.interrupted = False
+
+    def _argv(self, name: str, t0: float) -> list[str]:
+        o, lk = self.opts, self.opts.link
+        argv = [sys.executable, "-m", module_of(name), "--scenario", self.sc.source,
+                "--seed", str(self.sc.seed), "--run-id", self.run_id,
+                "--run-dir", str(self.out), "--clock", o.clock, "--speed", str(o.speed),
+                "--t0", repr(t0), "--tc", repr(lk.tc), "--jitter", repr(lk.jitter),
+                "--jitter-kind", lk.jitter_kind, "--loss", repr(lk.loss),
+                "--parent-pid", str(os.getpid())]
+        if lk.los:
+            argv.append("--los")
+        if o.duration is not None:
+            argv += ["--duration", repr(o.duration)]
+        if name == "base":
+            argv += ["--listen", self.hub]
+        else:
+            argv += ["--connect", self.hub]
+        if name.startswith("antenna-"):
+            argv += ["--name", name]
+        return argv
+
+    def start(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        with (self.out / "run.json").open("w") as fh:
+            json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
+                       "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
+                       "seed": self.sc.seed, "clock": self.opts.clock,
+                       "speed": self.opts.speed, "link": self.opts.link.__dict__}, fh, indent=2)
+        # Realtime: sim t = 0 a little after every process has had time to import and join.
+        t0 = time.time() + (8.0 + 0.4 * len(self.sc.nodes) if self.opts.clock == "realtime"
+                            else 0.0)
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        (self.out / "nodes").mkdir(parents=True, exist_ok=True)
+        for spec in self.sc.nodes:
+            with (self.out / "nodes" / f"{spec.name}.stderr").open("wb") as err:
+                proc = subprocess.Popen(
+                    self._argv(spec.name, t0), stdin=subprocess.DEVNULL,
+                    stdout=err, stderr=subprocess.STDOUT, env=env,
+                    process_group=0 if self.pgid is None else self.pgid)
+            if self.pgid is None:
+                self.pgid = proc.pid
+            self.children.append(Child(spec.name, proc))
+            self._write_pids()
+
+    def _write_pids(self) -> None:
+        with (self.out / "pids.json").open("w") as fh:
+            json.dump({c.name: c.proc.pid for c in self.children}, fh, indent=2)
+
+    def poll(self) -> bool:
+        """Report newly dead nodes; True while any child still runs."""
+        running = False
+        for c in self.children:
+            rc = c.proc.poll()
+            if rc is None:
+                running = True
+            elif not c.lost_reported:
+                c.lost_reported = True
+                if rc != 0:
+                    self.events.append({"t": None, "node": c.name, "kind": "node_lost",
+                                        "detail": f"exit status {rc}"})
+                    print(f"launch: {c.name} (pid {c.proc.pid}) ended with status {rc}",
+                          file=sys.stderr)
+        return running
+
+    def stop(self) -> None:
+        """End the whole group: SIGTERM, then SIGKILL what is left after GRACE seconds."""
+        if self.pgid is None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.pgid, signal.SIGTERM)
+        deadline = time.monotonic() + GRACE
+        for c in self.children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.pgid, signal.SIGKILL)
+        for c in self.children:
+            c.proc.wait()
+        self.poll()
+
+
+def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int, Launcher]:
+    """Start the swarm, watch it to the end, stop it on every path.  Returns (status, launcher)."""
+    from manet_mesh.monitor import Monitor
+
+    la = Launcher(scenario, out, opts)
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    status = 0
+    try:
+        la.start()
+        with Monitor(la.run_id, la.hub, scenario, enabled=opts.progress) as mon:
+            while la.poll():
+                mon.update(timeout=0.5)
+            mon.finish()
+    except KeyboardInterrupt:
+        la.interrupted = True
+        status = 130
+        print("launch: interrupted, stopping every node", file=sys.stderr)
+    finally:
+        la.stop()
+        signal.signal(signal.SIGTERM, previous)
+    if status == 0 and any(c.proc.returncode not in (0, -signal.SIGTERM) for c in la.children):
+        status = 1
+    return status, la

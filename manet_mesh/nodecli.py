@@ -1,0 +1,54 @@
+"""Argument parsing shared by the node entry points in agents/ (parsing only, at the edge)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from manet_mesh.network.link import LinkParams
+from manet_mesh.noderun import NodeConfig
+from manet_mesh.scenario import load_scenario
+
+
+def parser(role: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=f"manet-mesh {role} node process")
+    if role == "antenna":
+        p.add_argument("--name", required=True, help="antenna-<i>")
+    p.add_argument("--scenario", required=True, help="built-in name or TOML path")
+    p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
+    p.add_argument("--run-id", required=True, help="key prefix chunk: manet/<run-id>/...")
+    p.add_argument("--run-dir", required=True, type=Path, help="output directory of the run")
+    p.add_argument("--listen", default="tcp/127.0.0.1:0", help="own Zenoh endpoint")
+    p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to join")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speed", type=float, default=1.0, help="realtime: sim s per wall s")
+    p.add_argument("--t0", type=float, default=0.0, help="realtime: wall time of sim t=0")
+    p.add_argument("--tc", type=float, default=0.0, help="link latency T_c [s]")
+    p.add_argument("--jitter", type=float, default=0.0, help="link jitter [s]")
+    p.add_argument("--jitter-kind", choices=("constant", "uniform", "normal"),
+                   default="uniform")
+    p.add_argument("--loss", type=float, default=0.0, help="drop probability")
+    p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
+    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
+    return p
+
+
+def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig:
+    a = parser(role).parse_args(argv)
+    name = {"base": "base", "agent": "agent"}.get(role) or a.name
+    sc = load_scenario(a.scenario)
+    if a.seed is not None:
+        sc = sc.with_seed(a.seed)
+    names = [n.name for n in sc.nodes]
+    if name not in names:
+        raise SystemExit(f"--name {name!r}: not a node of {sc.name} ({', '.join(names)})")
+    return NodeConfig(
+        name=name, scenario=sc, run_id=a.run_id, run_dir=a.run_dir, listen=a.listen,
+        connect=a.connect, clock=a.clock, speed=a.speed, t0_wall=a.t0,
+        link=LinkParams(tc=a.tc, jitter=a.jitter, jitter_kind=a.jitter_kind, loss=a.loss,
+                        los=a.los),
+        parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
+        duration=a.duration)

@@ -1,0 +1,374 @@
+"""One node as an OS process: its loop around manet_mesh.node.Node, over Zenoh.
+
+Data path of one step:  Zenoh callback -> bounded queue (transport) -> decode + validate
+(wire) -> sequence filter -> link model (range, T_c, jitter, loss) -> Node.hear -> control ->
+integrate -> publish pose -> per-node MCAP log.  Remote garbage is counted, logged as a
+`malformed_message` event and dropped; it never stops the loop.
+
+Two clocks:
+- lockstep: step k starts when every live node has published its pose of step k-1 and (for
+  all but the base) the chain that applies at step k has arrived.  The barrier counts every
+  pose received, whatever the link model decides (it is the simulator's control plane, not a
+  radio); what the node *hears* is decided by the link model, delivered at the first step at
+  or after t_send + delay - T (T_c < T: the same step, as in `manet-mesh sim`).
+- realtime: each node wakes every T / speed wall seconds at its own phase and uses what has
+  arrived; a message is heard at sim time t_send + delay.
+The base also hosts the paper's supervisor, which sees every pose (its control plane bypasses
+the link model, as the paper's supervisor sees the whole platoon).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import heapq
+import math
+import os
+import queue
+import signal
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Literal
+
+import numpy as np
+
+from manet_mesh.control.policy import Tuning
+from manet_mesh.initial import initial_positions
+from manet_mesh.network.link import LinkModel, LinkParams
+from manet_mesh.network.radio import bridge_holds
+from manet_mesh.node import ChainView, Node
+from manet_mesh.runlog.nodelog import NodeLogWriter
+from manet_mesh.scenario import Scenario
+from manet_mesh.sim import stop_now
+from manet_mesh.supervisor import Supervisor
+from manet_mesh.transport import Inbound, Transport
+from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode, encode
+
+Clock = Literal["lockstep", "realtime"]
+MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    name: str
+    scenario: Scenario
+    run_id: str
+    run_dir: Path
+    listen: str  # own Zenoh endpoint, e.g. tcp/127.0.0.1:0
+    connect: list[str]  # endpoints to connect to
+    clock: Clock = "lockstep"
+    speed: float = 1.0  # realtime: sim seconds per wall second [1]
+    link: LinkParams = field(default_factory=LinkParams)
+    t0_wall: float = 0.0  # realtime: wall time of sim t = 0 [s since epoch]
+    startup_timeout: float = 60.0  # wait for every node to come alive [wall s]
+    step_timeout: float = 30.0  # lockstep: longest wait for one barrier [wall s]
+    parent_pid: int | None = None  # exit when this process is gone
+    duration: float | None = None  # override of the scenario's duration [sim s]
+
+
+class Stop(Exception):
+    """Leave the loop: SIGTERM, parent gone, or the run is over."""
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGTERM this process when its parent dies (prctl PR_SET_PDEATHSIG)."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+
+
+class NodeProcess:
+    def __init__(self, cfg: NodeConfig, transport: Transport, log: NodeLogWriter) -> None:
+        self.cfg, self.tr, self.log = cfg, transport, log
+        sc = cfg.scenario
+        self.names = [n.name for n in sc.nodes]
+        self.index = self.names.index(cfg.name)
+        start = initial_positions(sc)
+        self.node = Node(self.index, sc, (float(start[self.index, 0]),
+                                          float(start[self.index, 1])), Tuning())
+        self.is_base = self.index == 0
+        r_max = {n.name: n.r_max for n in sc.nodes}
+        self.link = LinkModel(cfg.link, sc.seed, r_max, sc.obstacles)
+        self.seq_filter = SeqFilter()
+        self.seq = 0
+        self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
+        self.poses: dict[int, dict[str, Pose]] = {}  # lockstep: raw poses by step
+        self.latest: dict[str, Pose] = {}  # latest raw pose per node (control plane)
+        self.chains: dict[int, ChainMsg] = {}  # lockstep: by applies_step
+        self.pending: list[tuple[float, int, Pose]] = []  # (release time or step, seq, pose)
+        self.view: ChainView | None = None
+        self.rejects = 0
+        self.stopping = False
+        self._t = 0.0  # sim time of the step in progress [s]
+        if self.is_base:
+            self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
+                                  margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
+            self.connected = True
+        self.duration = cfg.duration if cfg.duration is not None else sc.duration
+
+    # -- inbound ---------------------------------------------------------------------------
+    def _reject(self, reason: str, src: str | None) -> None:
+        self.rejects += 1
+        if self.rejects <= MAX_LOGGED_REJECTS:
+            self.log.event(self.node_t(), self.cfg.name, "malformed_message",
+                           f"from {src or '?'}: {reason}")
+
+    def node_t(self) -> float:
+        return self._t
+
+    def _handle(self, item: Inbound) -> None:
+        if item.kind != "msg":
+            member = self.tr.member_of(item.key)
+            if member is None:
+                return
+            name, inc = member
+            if item.kind == "alive":
+                self.live[name] = inc
+            elif self.live.get(name) == inc:
+                del self.live[name]
+                self.log.event(self.node_t(), self.cfg.name, "peer_lost",
+                               f"{name} (incarnation {inc}) left the mesh")
+            return
+        key_src = self.tr.sender_of(item.key)
+        msg = decode(item.payload, known_sources=self.names, max_nodes=len(self.names))
+        if isinstance(msg, Reject):
+            self._reject(msg.reason, msg.src or key_src)
+            return
+        if key_src != msg.src:
+            self._reject(f"src {msg.src!r} published on the key of {key_src!r}", key_src)
+            return
+        if msg.src == self.cfg.name:
+            return
+        stale = self.seq_filter.accept(msg)
+        if stale is not None:
+            self._reject(stale.reason, msg.src)
+            return
+        if isinstance(msg, Pose):
+            self.latest[msg.src] = msg
+            self.poses.setdefault(msg.step, {})[msg.src] = msg
+            if self.cfg.clock == "realtime":
+                self._schedule(msg, float(self.node.pos[0]), float(self.node.pos[1]))
+        elif isinstance(msg, ChainMsg):
+            self.chains[msg.applies_step] = msg
+            if self.cfg.clock == "realtime" and (self.view is None
+                                                  or msg.epoch >= self.view.epoch):
+                self._adopt(msg)
+        elif isinstance(msg, Bye):
+            self.log.event(self.node_t(), self.cfg.name, "peer_bye", f"{msg.src}: {msg.reason}")
+
+    def _schedule(self, pose: Pose, x: float, y: float) -> None:
+        """Link model on receipt: drop, or queue for release (sim time, or lockstep step)."""
+        delay = self.link.deliver(pose.src, self.cfg.name, pose.seq, pose.pos, (x, y))
+        self.log.rx(self.node_t(), pose.src, "pose", pose.seq, pose.t_send,
+                    delay is not None, "in range" if delay is not None else "out of range or lost",
+                    delay)
+        if delay is None:
+            return
+        if self.cfg.clock == "lockstep":
+            release = float(pose.step + math.floor(delay / self.cfg.scenario.T + 1e-12))
+        else:
+            release = pose.t_send + delay
+        heapq.heappush(self.pending, (release, pose.seq, pose))
+
+    def _release(self, now: float) -> None:
+        while self.pending and self.pending[0][0] <= now + 1e-12:
+            _, _, p = heapq.heappop(self.pending)
+            self.node.hear(self.names.index(p.src), p.pos, p.vel, p.t_send, p.held)
+
+    def _adopt(self, msg: ChainMsg) -> None:
+        view = ChainView(msg.epoch, tuple(self.names.index(n) for n in msg.order),
+                         None if msg.agent_link is None else self.names.index(msg.agent_link))
+        if self.view is None or view != self.view:
+            self.log.chain(self.node_t(), view.epoch, list(msg.order), msg.agent_link)
+        self.view = view
+
+    def pump(self, until_wall: float) -> None:
+        """Handle inbound items until the wall deadline (returns early when asked to stop)."""
+        while not self.stopping:
+            left = until_wall - time.monotonic()
+            try:
+                item = self.tr.inbox.get(timeout=max(0.0, min(left, 0.2)))
+            except queue.Empty:
+                if left <= 0:
+                    return
+                self._check_parent()
+                continue
+            self._handle(item)
+            if time.monotonic() >= until_wall:
+                return
+
+    def _check_parent(self) -> None:
+        if self.cfg.parent_pid is not None and os.getppid() != self.cfg.parent_pid:
+            self.stopping = True
+
+    # -- outbound --------------------------------------------------------------------------
+    def _send(self, msg: Pose | ChainMsg | Bye) -> None:
+        data = encode(msg)
+        self.tr.publish(data)
+        self.log.tx(self.node_t(), msg.__class__.__name__.lower(), msg.seq, len(data))
+        self.seq += 1
+
+    def _pose(self, step: int, t: float) -> Pose:
+        nd = self.node
+        return Pose(self.cfg.name, self.seq, t, step, nd.pos, nd.vel, nd.held, nd.done_at,
+                    self.tr.incarnation)
+
+    # -- one control step (both clocks) ----------------------------------------------------
+    def _supervise(self, step: int, t: float, poses: dict[str, Pose]) -> None:
+        """Base only: the paper's supervisor over every pose of this step."""
+        pos = np.array([self.node.pos if n == self.cfg.name else poses[n].pos
+                        for n in self.names], dtype=np.float64)
+        ok = bridge_holds(pos, self.sup.r_max)
+        if ok != self.connected:
+            self.log.event(t, "agent", "reconnected" if ok else "disconnected",
+                           "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost"))
+            self.connected = ok
+        if step == 0 and self.sup.view is None:
+            first, _ = self.sup.update(pos)
+            self._publish_chain(0, t, first)
+        view, reason = self.sup.update(pos)
+        t_next = t + self.cfg.scenario.T
+        if reason is not None:
+            self.log.event(t_next, "base", "chain_changed", f"epoch {view.epoch}: {reason}")
+        self._publish_chain(step + 1, t, view)
+
+    def _publish_chain(self, applies: int, t: float, view: ChainView) -> None:
+        msg = ChainMsg(self.cfg.name, self.seq, t, applies, view.epoch,
+                       tuple(self.names[i] for i in view.order),
+                       None if view.agent_link is None else self.names[view.agent_link])
+        self._send(msg)
+        self.chains[applies] = msg
+
+    def _control(self, step: int, t: float, deadline_missed: bool) -> None:
+        t_start = time.perf_counter()
+        nd = self.node
+        if self.view is None:  # realtime start-up: no chain heard yet, hold still
+            self.log.state(t, step, nd.name, nd.kind, nd.pos, (0.0, 0.0), ())
+            nd.vel = (0.0, 0.0)
+            return
+        out = nd.control(t, self.view)
+        compute_us = (time.perf_counter() - t_start) * 1e6
+        self.log.state(t, step, nd.name, nd.kind, nd.pos, out.vel, out.active)
+        ages = [{"name": self.names[j], "age": t - h.t} for j, h in sorted(nd.known.items())]
+        self.log.used(t, step, ages, list(out.active), compute_us, deadline_missed)
+        for ev in out.events:
+            self.log.event(ev.t, ev.node, ev.kind, ev.detail)
+        nd.integrate()
+
+    # -- clocks ----------------------------------------------------------------------------
+    def wait_for_members(self) -> None:
+        deadline = time.monotonic() + self.cfg.startup_timeout
+        while not self.stopping and not set(self.names) <= set(self.live) | {self.cfg.name}:
+            if time.monotonic() > deadline:
+                missing = sorted(set(self.names) - set(self.live) - {self.cfg.name})
+                raise TimeoutError(f"{self.cfg.name}: nodes never came alive: {missing}")
+            self.pump(time.monotonic() + 0.1)
+
+    def run_lockstep(self) -> None:
+        sc = self.cfg.scenario
+        steps = math.floor(self.duration / sc.T + 1e-9) + 1
+        for k in range(steps):
+            if self.stopping:
+                return
+            t = k * sc.T
+            self._t = t
+            self._send(self._pose(k, t))
+            deadline = time.monotonic() + self.cfg.step_timeout
+            while not self._barrier_done(k):
+                if self.stopping:
+                    return
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{self.cfg.name}: step {k} barrier timed out; "
+                                       f"have {sorted(self.poses.get(k, {}))}")
+                self.pump(min(deadline, time.monotonic() + 0.05))
+            here = self.poses.pop(k, {})
+            agent = here.get("agent") if self.cfg.name != "agent" else None
+            done_at = self.node.done_at if agent is None else agent.done_at
+            if stop_now(done_at, t, sc.linger):
+                return
+            x, y = self.node.pos
+            for pose in here.values():
+                self._schedule(pose, x, y)
+            self._release(float(k))
+            if k in self.chains:
+                self._adopt(self.chains.pop(k))
+            if self.is_base:
+                self._supervise(k, t, here)
+            self._control(k, t, False)
+            self.log.maybe_flush(time.time())
+
+    def _barrier_done(self, k: int) -> bool:
+        got = self.poses.get(k, {})
+        if any(n not in got for n in self.live if n != self.cfg.name and n in self.names):
+            return False
+        base_alive = "base" in self.live or self.is_base
+        return self.is_base or not base_alive or k in self.chains
+
+    def run_realtime(self) -> None:
+        sc = self.cfg.scenario
+        period = sc.T / self.cfg.speed  # [wall s]
+        phase = (int(uuid.uuid5(uuid.NAMESPACE_DNS, self.cfg.name)) % 1000) / 1000 * sc.T
+        k = 0
+        while not self.stopping:
+            t = k * sc.T + phase
+            if t > self.duration:
+                return
+            wake = self.cfg.t0_wall + t / self.cfg.speed
+            self.pump(time.monotonic() + max(0.0, wake - time.time()))
+            late = time.time() - wake
+            self._t = t
+            self._release(t)
+            agent = self.latest.get("agent")
+            done_at = self.node.done_at if self.cfg.name == "agent" or agent is None else (
+                agent.done_at)
+            if stop_now(done_at, t, sc.linger):
+                return
+            self._send(self._pose(k, t))
+            if self.is_base:
+                others = {n: p for n, p in self.latest.items()}
+                if all(n in others for n in self.names if n != self.cfg.name):
+                    self._supervise(k, t, others)
+            self._control(k, t, late > period / 2)
+            self.log.maybe_flush(time.time())
+            k += 1
+
+
+def main(cfg: NodeConfig) -> int:
+    """Run one node to the end of the run; 0 on a clean end, 1 on a timeout."""
+    _die_with_parent()
+    incarnation = uuid.uuid4().hex[:12]
+    node_dir = cfg.run_dir / "nodes"
+    node_dir.mkdir(parents=True, exist_ok=True)
+    with (NodeLogWriter(node_dir / f"{cfg.name}.mcap", name=cfg.name, run_id=cfg.run_id,
+                        incarnation=incarnation, clock=cfg.clock) as log,
+          Transport(cfg.run_id, cfg.name, incarnation, listen=cfg.listen,
+                    connect=cfg.connect) as tr):
+        log.scenario(cfg.scenario.to_record())
+        proc = NodeProcess(cfg, tr, log)
+
+        def on_term(signum: int, frame: FrameType | None) -> None:
+            proc.stopping = True
+
+        signal.signal(signal.SIGTERM, on_term)
+        signal.signal(signal.SIGINT, on_term)
+        try:
+            proc.wait_for_members()
+            if cfg.clock == "lockstep":
+                proc.run_lockstep()
+            else:
+                proc.run_realtime()
+        except TimeoutError as exc:
+            log.event(proc.node_t(), cfg.name, "timeout", str(exc))
+            return 1
+        finally:
+            with contextlib.suppress(Exception):
+                proc._send(Bye(cfg.name, proc.seq, proc.node_t(), "end of run"))
+            if proc.rejects:
+                log.event(proc.node_t(), cfg.name, "malformed_summary",
+                          f"{proc.rejects} malformed messages dropped")
+            if tr.dropped:
+                log.event(proc.node_t(), cfg.name, "inbox_overflow",
+                          f"{tr.dropped} inbound items dropped: loop too slow")
+    return 0

@@ -1,0 +1,120 @@
+"""Zenoh edge: one session per node process, loopback only, keys under a per-run prefix.
+
+Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
+  msg/<name>                 wire messages (msgpack, manet_mesh.wire) sent by node <name>
+  alive/<name>/<incarnation> liveliness token of a running node process
+
+Measured on this machine kind (FIELD-NOTES): a slow subscriber callback or a full FIFO
+handler stalls the whole session's receive path and makes live peers look dead.  So the
+callbacks here only copy bytes into a bounded queue (put_nowait; a full queue drops and
+counts) and the node's own loop does all decoding, validation and protocol work.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, Literal
+
+import zenoh
+
+QUEUE_CAPACITY = 65_536  # inbound items buffered between callback and loop [1]
+
+
+@dataclass(frozen=True)
+class Inbound:
+    """One item handed from a Zenoh callback to the node loop."""
+
+    kind: Literal["msg", "alive", "gone"]
+    key: str
+    payload: bytes  # empty for liveliness items
+
+
+def run_prefix(run_id: str) -> str:
+    if not run_id or "/" in run_id or "*" in run_id or "$" in run_id:
+        raise ValueError(f"run id {run_id!r}: expected a non-empty key chunk without / * $")
+    return f"manet/{run_id}"
+
+
+def zenoh_config(listen: str = "tcp/127.0.0.1:0", connect: list[str] | None = None,
+                 lease_ms: int = 2000) -> zenoh.Config:
+    """Peer mode, explicit loopback endpoints, multicast scouting off (gossip completes it)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    conf.insert_json5("connect/endpoints", json.dumps(connect or []))
+    conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    return conf
+
+
+class Transport:
+    """A node's Zenoh session: publish own messages, receive everyone's through a queue."""
+
+    def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str,
+                 connect: list[str], lease_ms: int = 2000, member: bool = True) -> None:
+        self.prefix = run_prefix(run_id)
+        self.name = name
+        self.incarnation = incarnation
+        self.inbox: queue.Queue[Inbound] = queue.Queue(maxsize=QUEUE_CAPACITY)
+        self.dropped = 0  # items lost because the loop fell behind [1]
+        self._conf = zenoh_config(listen, connect, lease_ms)
+        self._session: Any = None
+        self._keep: list[Any] = []
+        self._member = member  # declare a liveliness token (observers such as the launcher don't)
+
+    def __enter__(self) -> Transport:
+        self._session = zenoh.open(self._conf)
+        s = self._session
+        self._pub = s.declare_publisher(f"{self.prefix}/msg/{self.name}",
+                                        congestion_control=zenoh.CongestionControl.DROP)
+        self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
+        self._keep.append(s.liveliness().declare_subscriber(
+            f"{self.prefix}/alive/**", self._on_alive, history=True))
+        if self._member:
+            self._keep.append(s.liveliness().declare_token(
+                f"{self.prefix}/alive/{self.name}/{self.incarnation}"))
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        for item in reversed(self._keep):
+            try:
+                item.undeclare()
+            except Exception:
+                pass
+        self._keep.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    def _push(self, item: Inbound) -> None:
+        try:
+            self.inbox.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def _on_msg(self, sample: Any) -> None:
+        self._push(Inbound("msg", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+
+    def _on_alive(self, sample: Any) -> None:
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        self._push(Inbound("gone" if gone else "alive", str(sample.key_expr), b""))
+
+    def publish(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def sender_of(self, key: str) -> str | None:
+        """Node name from a msg key, None when the key is not a msg key of this run."""
+        head = f"{self.prefix}/msg/"
+        return key[len(head):] if key.startswith(head) else None
+
+    def member_of(self, key: str) -> tuple[str, str] | None:
+        """(name, incarnation) from a liveliness key of this run."""
+        head = f"{self.prefix}/alive/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head):].split("/")
+        return (parts[0], parts[1]) if len(parts) == 2 else None
