@@ -165,6 +165,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("manet-mesh: interrupted", file=sys.stderr)
         return 130
+    except RuntimeError as exc:
+        print(f"manet-mesh: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -57,7 +57,8 @@ class Monitor:
             except queue.Empty:
                 break
             if item.kind == "msg":
-                msg = decode(item.payload, known_sources=self.names, max_nodes=len(self.names))
+                msg = decode(item.payload, known_sources=frozenset(self.names),
+                             max_nodes=len(self.names))
                 if isinstance(msg, Pose):
                     self.poses[msg.src] = msg
                 elif isinstance(msg, ChainMsg) and (self.chain is None

@@ -69,10 +69,6 @@ class NodeConfig:
     duration: float | None = None  # override of the scenario's duration [sim s]
 
 
-class Stop(Exception):
-    """Leave the loop: SIGTERM, parent gone, or the run is over."""
-
-
 def _die_with_parent() -> None:
     """Linux: SIGTERM this process when its parent dies (prctl PR_SET_PDEATHSIG)."""
     with contextlib.suppress(Exception):
@@ -84,6 +80,7 @@ class NodeProcess:
         self.cfg, self.tr, self.log = cfg, transport, log
         sc = cfg.scenario
         self.names = [n.name for n in sc.nodes]
+        self.roster = frozenset(self.names)
         self.index = self.names.index(cfg.name)
         start = initial_positions(sc)
         self.node = Node(self.index, sc, (float(start[self.index, 0]),
@@ -102,6 +99,7 @@ class NodeProcess:
         self.rejects = 0
         self.stopping = False
         self._t = 0.0  # sim time of the step in progress [s]
+        self._order = 0
         if self.is_base:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
@@ -132,7 +130,7 @@ class NodeProcess:
                                f"{name} (incarnation {inc}) left the mesh")
             return
         key_src = self.tr.sender_of(item.key)
-        msg = decode(item.payload, known_sources=self.names, max_nodes=len(self.names))
+        msg = decode(item.payload, known_sources=self.roster, max_nodes=len(self.names))
         if isinstance(msg, Reject):
             self._reject(msg.reason, msg.src or key_src)
             return
@@ -170,7 +168,8 @@ class NodeProcess:
             release = float(pose.step + math.floor(delay / self.cfg.scenario.T + 1e-12))
         else:
             release = pose.t_send + delay
-        heapq.heappush(self.pending, (release, pose.seq, pose))
+        self._order += 1  # FIFO among equal release times
+        heapq.heappush(self.pending, (release, self._order, pose))
 
     def _release(self, now: float) -> None:
         while self.pending and self.pending[0][0] <= now + 1e-12:
@@ -251,7 +250,7 @@ class NodeProcess:
         out = nd.control(t, self.view)
         compute_us = (time.perf_counter() - t_start) * 1e6
         self.log.state(t, step, nd.name, nd.kind, nd.pos, out.vel, out.active)
-        ages = [{"name": self.names[j], "age": t - h.t} for j, h in sorted(nd.known.items())]
+        ages = {self.names[j]: t - h.t for j, h in sorted(nd.known.items())}
         self.log.used(t, step, ages, list(out.active), compute_us, deadline_missed)
         for ev in out.events:
             self.log.event(ev.t, ev.node, ev.kind, ev.detail)
@@ -292,10 +291,10 @@ class NodeProcess:
             for pose in here.values():
                 self._schedule(pose, x, y)
             self._release(float(k))
+            if self.is_base:  # publishes the chain for step k+1 (and, at k = 0, for step 0)
+                self._supervise(k, t, here)
             if k in self.chains:
                 self._adopt(self.chains.pop(k))
-            if self.is_base:
-                self._supervise(k, t, here)
             self._control(k, t, False)
             self.log.maybe_flush(time.time())
 

@@ -80,6 +80,8 @@ def summarise_run(run: RunData, report: CheckReport) -> dict[str, Any]:
 def post_process(out: Path, *, plots: bool = True) -> dict[str, Any]:
     """summary.json, check.json and the plots of the run log in `out`."""
     run = read_run(out)
+    if run.t.size == 0:
+        raise RuntimeError(f"{out}: the run log holds no control step (see nodes/*.stderr)")
     report = check_run(run)
     summary = summarise_run(run, report)
     with (out / "summary.json").open("w") as fh:

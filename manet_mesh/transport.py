@@ -12,6 +12,7 @@ counts) and the node's own loop does all decoding, validation and protocol work.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 from dataclasses import dataclass
@@ -81,10 +82,8 @@ class Transport:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         for item in reversed(self._keep):
-            try:
+            with contextlib.suppress(Exception):  # best effort on the way out
                 item.undeclare()
-            except Exception:
-                pass
         self._keep.clear()
         if self._session is not None:
             self._session.close()

@@ -32,9 +32,11 @@ Invariants
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import threading
 from collections import deque
-from collections.abc import Collection, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Final, TypeAlias
 
@@ -119,6 +121,71 @@ class Reject:
 
     reason: str
     src: str | None = None
+
+
+def _slot_setters(cls: type[Any], names: tuple[str, ...]) -> tuple[Callable[[Any, Any], None], ...]:
+    """The slot descriptors' setters: a frozen dataclass __init__ costs ~0.25 us a field here
+    (object.__setattr__ looked up per field), these ~0.12 us; decode builds one per message."""
+    fields = tuple(f.name for f in dataclasses.fields(cls))
+    if fields != names:  # a field added to the class must be added to the fast path too
+        raise TypeError(f"{cls.__name__} fields {fields} != fast path {names}")
+    return tuple(cls.__dict__[n].__set__ for n in names)
+
+
+_POSE_SET: Final = _slot_setters(
+    Pose, ("src", "seq", "t_send", "step", "pos", "vel", "held", "done_at", "incarnation")
+)
+_CHAIN_SET: Final = _slot_setters(
+    ChainMsg, ("src", "seq", "t_send", "applies_step", "epoch", "order", "agent_link")
+)
+
+
+def _new_pose(
+    src: str,
+    seq: int,
+    t_send: float,
+    step: int,
+    pos: tuple[float, float],
+    vel: tuple[float, float],
+    held: bool,
+    done_at: float | None,
+    incarnation: str,
+) -> Pose:
+    """Pose(...) for already validated values, without the frozen __init__ overhead."""
+    o: Pose = object.__new__(Pose)
+    s = _POSE_SET
+    s[0](o, src)
+    s[1](o, seq)
+    s[2](o, t_send)
+    s[3](o, step)
+    s[4](o, pos)
+    s[5](o, vel)
+    s[6](o, held)
+    s[7](o, done_at)
+    s[8](o, incarnation)
+    return o
+
+
+def _new_chain(
+    src: str,
+    seq: int,
+    t_send: float,
+    applies_step: int,
+    epoch: int,
+    order: tuple[str, ...],
+    agent_link: str | None,
+) -> ChainMsg:
+    """ChainMsg(...) for already validated values, without the frozen __init__ overhead."""
+    o: ChainMsg = object.__new__(ChainMsg)
+    s = _CHAIN_SET
+    s[0](o, src)
+    s[1](o, seq)
+    s[2](o, t_send)
+    s[3](o, applies_step)
+    s[4](o, epoch)
+    s[5](o, order)
+    s[6](o, agent_link)
+    return o
 
 
 class _BadError(Exception):
@@ -293,6 +360,151 @@ def _parse(
     return msg, None, src_ok
 
 
+# Fast paths.  `_parse` above is the reference: it explains every failure.  The predicates
+# below accept a subset of what it accepts (exact float/int types only, so ints where floats
+# belong take the slow path) and are what runs for well-formed traffic; whenever they say no,
+# `_parse` runs and produces the reason.  A property test checks fast == reference.  Range
+# checks on floats also reject NaN and inf (every comparison with NaN is False).
+
+
+def _names_ok(names: list[Any] | tuple[Any, ...], known: Collection[str] | None) -> bool:
+    if known is None:
+        return all(type(x) is str and 0 < len(x) <= MAX_NAME_CHARS for x in names)
+    return all(type(x) is str and x in known for x in names)
+
+
+def _pose_ok(
+    src_ok: bool,
+    seq: Any,
+    t: Any,
+    step: Any,
+    pos: Any,
+    vel: Any,
+    held: Any,
+    done: Any,
+    inc: Any,
+) -> bool:
+    return bool(
+        src_ok
+        and type(seq) is int
+        and 0 <= seq < SEQ_LIMIT
+        and type(t) is float
+        and 0.0 <= t <= MAX_T
+        and type(step) is int
+        and 0 <= step < SEQ_LIMIT
+        and (type(pos) is tuple or type(pos) is list)
+        and len(pos) == 2
+        and type(pos[0]) is float
+        and -MAX_POS <= pos[0] <= MAX_POS
+        and type(pos[1]) is float
+        and -MAX_POS <= pos[1] <= MAX_POS
+        and (type(vel) is tuple or type(vel) is list)
+        and len(vel) == 2
+        and type(vel[0]) is float
+        and -MAX_VEL <= vel[0] <= MAX_VEL
+        and type(vel[1]) is float
+        and -MAX_VEL <= vel[1] <= MAX_VEL
+        and (held is True or held is False)
+        and (done is None or (type(done) is float and 0.0 <= done <= MAX_T))
+        and type(inc) is str
+        and 0 < len(inc) <= MAX_NAME_CHARS
+    )
+
+
+def _chain_ok(
+    src_ok: bool,
+    seq: Any,
+    t: Any,
+    applies_step: Any,
+    epoch: Any,
+    order: Any,
+    link: Any,
+    known: Collection[str] | None,
+    max_nodes: int | None,
+) -> bool:
+    return bool(
+        src_ok
+        and type(seq) is int
+        and 0 <= seq < SEQ_LIMIT
+        and type(t) is float
+        and 0.0 <= t <= MAX_T
+        and type(applies_step) is int
+        and 0 <= applies_step < SEQ_LIMIT
+        and type(epoch) is int
+        and 0 <= epoch < SEQ_LIMIT
+        and (type(order) is tuple or type(order) is list)
+        and (max_nodes is None or len(order) <= max_nodes)
+        and _names_ok(order, known)
+        and len(set(order)) == len(order)
+        and (link is None or _names_ok((link,), known))
+    )
+
+
+_ENVELOPE_ORDER: Final = ("v", "type", "src", "seq", "t_send", "p")  # as `encode` writes it
+_POSE_ORDER: Final = ("step", "pos", "vel", "held", "done_at", "incarnation")
+_CHAIN_ORDER: Final = ("applies_step", "epoch", "order", "agent_link")
+
+
+def _fast(env: Any, known: Collection[str], max_nodes: int) -> Message | None:
+    """The decoded message when `env` is well formed and in `encode`'s key order, else None.
+
+    Matching the key tuple in order both proves the key set exact and lets the values be
+    unpacked in one go; another order is legal msgpack and takes the slow path.  The pose
+    checks are `_pose_ok` inlined (a call and its argument passing cost ~0.5 us here).
+    """
+    if type(env) is not dict or tuple(env) != _ENVELOPE_ORDER:
+        return None
+    v, typ, src, seq, t, p = env.values()
+    if type(v) is not int or v != WIRE_VERSION or type(p) is not dict:
+        return None
+    if typ == "pose":
+        if tuple(p) != _POSE_ORDER:
+            return None
+        step, pos, vel, held, done, inc = p.values()
+        if not (
+            type(src) is str
+            and src in known
+            and type(seq) is int
+            and 0 <= seq < SEQ_LIMIT
+            and type(t) is float
+            and 0.0 <= t <= MAX_T
+            and type(step) is int
+            and 0 <= step < SEQ_LIMIT
+            and type(pos) is list
+            and len(pos) == 2
+            and type(vel) is list
+            and len(vel) == 2
+            and (held is True or held is False)
+            and (done is None or (type(done) is float and 0.0 <= done <= MAX_T))
+            and type(inc) is str
+            and 0 < len(inc) <= MAX_NAME_CHARS
+        ):
+            return None
+        x, y = pos
+        vx, vy = vel
+        if not (
+            type(x) is float
+            and -MAX_POS <= x <= MAX_POS
+            and type(y) is float
+            and -MAX_POS <= y <= MAX_POS
+            and type(vx) is float
+            and -MAX_VEL <= vx <= MAX_VEL
+            and type(vy) is float
+            and -MAX_VEL <= vy <= MAX_VEL
+        ):
+            return None
+        return _new_pose(src, seq, t, step, (x, y), (vx, vy), held, done, inc)
+    if typ == "chain":
+        if tuple(p) != _CHAIN_ORDER:
+            return None
+        a_step, epoch, order, link = p.values()
+        src_ok = type(src) is str and src in known
+        if not _chain_ok(src_ok, seq, t, a_step, epoch, order, link, known, max_nodes):
+            return None
+        return _new_chain(src, seq, t, a_step, epoch, tuple(order), link)
+    return None
+
+
 def _plain(x: Any) -> Any:
     """numpy scalars -> Python scalars (a pose computed with numpy is not a bug)."""
     t = type(x)
@@ -303,12 +515,18 @@ def _plain(x: Any) -> Any:
     return x  # left for the validator to reject with a named reason
 
 
+def _real(x: Any) -> Any:
+    """A float field's value: numpy scalars and ints become float, anything else is left."""
+    x = _plain(x)
+    return float(x) if type(x) is int and abs(x) <= MAX_T else x
+
+
 def _pair(v: Any) -> Any:
-    """A 2-vector (tuple, list or numpy array) as a list of Python scalars."""
+    """A 2-vector (tuple, list or numpy array) as a list of Python floats."""
     if type(v).__module__ == "numpy" and hasattr(v, "tolist"):
         v = v.tolist()
     if (type(v) is tuple or type(v) is list) and len(v) == 2:
-        return [_plain(v[0]), _plain(v[1])]
+        return [_real(v[0]), _real(v[1])]
     return v  # left for the validator to reject
 
 
@@ -320,7 +538,7 @@ def _envelope(msg: Message) -> dict[str, Any]:
             "pos": _pair(msg.pos),
             "vel": _pair(msg.vel),
             "held": _plain(msg.held),
-            "done_at": _plain(msg.done_at),
+            "done_at": _real(msg.done_at),
             "incarnation": msg.incarnation,
         }
     elif type(msg) is ChainMsg:
@@ -339,7 +557,7 @@ def _envelope(msg: Message) -> dict[str, Any]:
         "type": msg.TYPE,
         "src": msg.src,
         "seq": _plain(msg.seq),
-        "t_send": _plain(msg.t_send),
+        "t_send": _real(msg.t_send),
         "p": p,
     }
 
@@ -352,9 +570,60 @@ def _checked_envelope(msg: Message) -> dict[str, Any]:
     return env
 
 
+_tls = threading.local()  # one Packer per thread: Packer.pack is ~1 us cheaper than packb
+
+
+def _pack(env: dict[str, Any]) -> bytes:
+    try:
+        packer = _tls.packer
+    except AttributeError:
+        packer = _tls.packer = msgpack.Packer(use_bin_type=True, autoreset=True)
+    buf: bytes = packer.pack(env)
+    return buf
+
+
+def _fast_envelope(msg: Message) -> dict[str, Any] | None:
+    """The envelope of a message made of exact Python types and valid, else None (slow path).
+
+    Names are checked locally (1..64 chars), the roster only on receipt.
+    """
+    src = msg.src
+    src_ok = type(src) is str and 0 < len(src) <= MAX_NAME_CHARS
+    if type(msg) is Pose:
+        pos, vel = msg.pos, msg.vel
+        if not _pose_ok(
+            src_ok, msg.seq, msg.t_send, msg.step, pos, vel, msg.held, msg.done_at, msg.incarnation
+        ):
+            return None
+        p: dict[str, Any] = {
+            "step": msg.step,
+            "pos": [pos[0], pos[1]],
+            "vel": [vel[0], vel[1]],
+            "held": msg.held,
+            "done_at": msg.done_at,
+            "incarnation": msg.incarnation,
+        }
+    elif type(msg) is ChainMsg:
+        order, link = msg.order, msg.agent_link
+        if not _chain_ok(
+            src_ok, msg.seq, msg.t_send, msg.applies_step, msg.epoch, order, link, None, None
+        ):
+            return None
+        p = {"applies_step": msg.applies_step, "epoch": msg.epoch, "order": list(order),
+             "agent_link": link}  # fmt: skip
+    else:
+        return None
+    return {"v": WIRE_VERSION, "type": msg.TYPE, "src": src, "seq": msg.seq,
+            "t_send": msg.t_send, "p": p}  # fmt: skip
+
+
 def encode(msg: Message) -> bytes:
     """The wire bytes of `msg`; ValueError when it is invalid or too large (a local bug)."""
-    buf: bytes = msgpack.packb(_checked_envelope(msg), use_bin_type=True)
+    env = _fast_envelope(msg)
+    if env is not None and type(msg) is Pose:
+        # A valid Pose is at most ~620 B (names <= 64 chars), far below MAX_MESSAGE_BYTES.
+        return _pack(env)
+    buf = _pack(env if env is not None else _checked_envelope(msg))
     if len(buf) > MAX_MESSAGE_BYTES:
         raise ValueError(f"{msg.TYPE} message is {len(buf)} B > {MAX_MESSAGE_BYTES} B")
     return buf
@@ -367,7 +636,7 @@ def decode(buf: bytes, *, known_sources: Collection[str], max_nodes: int) -> Mes
     a src, chain member or agent_link outside it is rejected, so a spoofed or stray sender
     never reaches the control code.  `max_nodes` bounds the chain order length.
     """
-    if not isinstance(buf, bytes | bytearray | memoryview):
+    if type(buf) is not bytes and not isinstance(buf, bytes | bytearray | memoryview):
         raise TypeError(f"decode expects bytes, got {type(buf).__name__}")
     if max_nodes < 0:
         raise ValueError(f"max_nodes must be >= 0, got {max_nodes}")
@@ -392,6 +661,9 @@ def decode(buf: bytes, *, known_sources: Collection[str], max_nodes: int) -> Mes
         # pure-Python fallback on deep nesting; UnpackException (OutOfData) completes the set.
         detail = str(e)[:80]
         return Reject(f"malformed msgpack: {type(e).__name__}{': ' + detail if detail else ''}")
+    fast = _fast(obj, known_sources, max_nodes)
+    if fast is not None:
+        return fast
     msg, reason, src = _parse(obj, known_sources, max_nodes)
     if msg is None:
         return Reject(reason or "invalid message", src)
@@ -404,7 +676,8 @@ def to_log_record(msg: Message) -> dict[str, Any]:
     Raises ValueError on an invalid message, as `encode` does: a log must not hold what the
     wire would refuse (NaN, for one, is not JSON).
     """
-    return _checked_envelope(msg)
+    env = _fast_envelope(msg)
+    return env if env is not None else _checked_envelope(msg)
 
 
 def from_log_record(

@@ -84,6 +84,10 @@ def avoidance_tasks(
 ) -> list[Task]:
     """Priority 1: every wall (eq. 17, closest point) and every other body heard lately.
 
+    Bodies are taken in index order, never in the order their messages happened to arrive:
+    activation is greedy within a level, so the order is part of the result, and a
+    distributed run must equal the simulation.
+
     A body not heard for `stale_after` is outside its radio range (far beyond any clearance),
     so its last heard position must not be avoided: that would be a phantom obstacle.
     `free_clearance`, when given, applies to bodies that did not report themselves held.
@@ -94,7 +98,7 @@ def avoidance_tasks(
         if dist < wall_clearance + tuning.avoid_horizon:
             tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
                                       gain, _away_from(1, 0)))
-    for j, h in known.items():
+    for j, h in sorted(known.items()):
         if now - h.t > tuning.stale_after:
             continue
         dist = math.hypot(p[0] - h.pos[0], p[1] - h.pos[1])
@@ -112,7 +116,7 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
         return []
     lo = tuning.spread * d_min
     return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
-            for j, h in known.items()
+            for j, h in sorted(known.items())
             if now - h.t <= tuning.stale_after
             and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
 

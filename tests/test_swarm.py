@@ -1,0 +1,54 @@
+"""The swarm as real OS processes over Zenoh (loopback only): equivalence, faults, cleanup."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from manet_mesh.launcher import LaunchOptions, run_launch
+from manet_mesh.runlog.merge import merge_run
+from manet_mesh.runlog.reader import read_run
+from manet_mesh.scenario import load_scenario
+from manet_mesh.sim import simulate
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie is gone for our purposes
+    with open(f"/proc/{pid}/stat") as fh:
+        return fh.read().split(")")[-1].split()[0] != "Z"
+
+
+@pytest.fixture(scope="module")
+def lockstep_two_walls(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    out = tmp_path_factory.mktemp("lockstep")
+    status, la = run_launch(load_scenario("two-walls"), out,
+                            LaunchOptions(clock="lockstep", progress=False))
+    merge_run(out, extra_events=la.events)
+    return out, status
+
+
+def test_lockstep_swarm_reproduces_the_simulation(lockstep_two_walls: tuple[Path, int]) -> None:
+    out, status = lockstep_two_walls
+    assert status == 0
+    run = read_run(out)
+    ref = simulate(load_scenario("two-walls"))
+    assert run.pos.shape == ref.pos.shape, (run.pos.shape, ref.pos.shape)
+    assert np.abs(run.pos - ref.pos).max() <= 1e-9
+    ref_chains = [(round(t, 6), v.epoch, [f"antenna-{i}" for i in v.order]) for t, v in ref.chains]
+    got = [(round(c["t"], 6), c["epoch"], list(c["order"])) for c in run.chains]
+    assert got == ref_chains
+
+
+def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int]) -> None:
+    out, _ = lockstep_two_walls
+    pids = json.loads((out / "pids.json").read_text())
+    assert len(pids) == 9
+    assert not [name for name, pid in pids.items() if _alive(pid)]
