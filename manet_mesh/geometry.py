@@ -112,4 +112,8 @@ def moves_cross_segments(
     # A node that did not move crosses nothing unless it sits on the wall.
     still = (r_len == 0) & (point_segment_distances(p.reshape(-1, 2), segs.reshape(-1, 4))
                             <= 1e-9)
-    return np.asarray(proper | overlap | still)
+    # A zero-length wall is a point: crossed when the move passes through it.
+    point_wall = (s_len == 0) & (point_segment_distances(
+        segs.reshape(-1, 4)[:, :2], np.hstack([p.reshape(-1, 2), (p + r).reshape(-1, 2)])
+    ).T <= 1e-9)
+    return np.asarray(proper | overlap | still | point_wall)

@@ -100,6 +100,7 @@ class NodeProcess:
         self.stopping = False
         self._t = 0.0  # sim time of the step in progress [s]
         self._order = 0
+        self.said_bye: set[str] = set()
         if self.is_base:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
@@ -126,8 +127,9 @@ class NodeProcess:
                 self.live[name] = inc
             elif self.live.get(name) == inc:
                 del self.live[name]
-                self.log.event(self.node_t(), self.cfg.name, "peer_lost",
-                               f"{name} (incarnation {inc}) left the mesh")
+                if name not in self.said_bye:  # a clean exit announced itself with Bye
+                    self.log.event(self.node_t(), self.cfg.name, "peer_lost",
+                                   f"{name} (incarnation {inc}) vanished from the mesh")
             return
         key_src = self.tr.sender_of(item.key)
         msg = decode(item.payload, known_sources=self.roster, max_nodes=len(self.names))
@@ -154,7 +156,7 @@ class NodeProcess:
                                                   or msg.epoch >= self.view.epoch):
                 self._adopt(msg)
         elif isinstance(msg, Bye):
-            self.log.event(self.node_t(), self.cfg.name, "peer_bye", f"{msg.src}: {msg.reason}")
+            self.said_bye.add(msg.src)
 
     def _schedule(self, pose: Pose, x: float, y: float) -> None:
         """Link model on receipt: drop, or queue for release (sim time, or lockstep step)."""
@@ -239,6 +241,8 @@ class NodeProcess:
                        None if view.agent_link is None else self.names[view.agent_link])
         self._send(msg)
         self.chains[applies] = msg
+        if self.cfg.clock == "realtime":  # the base follows its own decision at once
+            self._adopt(msg)
 
     def _control(self, step: int, t: float, deadline_missed: bool) -> None:
         t_start = time.perf_counter()

@@ -493,7 +493,19 @@ def _fast(env: Any, known: Collection[str], max_nodes: int) -> Message | None:
             and -MAX_VEL <= vy <= MAX_VEL
         ):
             return None
-        return _new_pose(src, seq, t, step, (x, y), (vx, vy), held, done, inc)
+        # _new_pose inlined (saves the call, ~0.4 us here)
+        o: Pose = object.__new__(Pose)
+        s0, s1, s2, s3, s4, s5, s6, s7, s8 = _POSE_SET
+        s0(o, src)
+        s1(o, seq)
+        s2(o, t)
+        s3(o, step)
+        s4(o, (x, y))
+        s5(o, (vx, vy))
+        s6(o, held)
+        s7(o, done)
+        s8(o, inc)
+        return o
     if typ == "chain":
         if tuple(p) != _CHAIN_ORDER:
             return None

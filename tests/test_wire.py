@@ -642,3 +642,9 @@ def test_from_log_record_survives_huge_json_ints() -> None:
     for bad in ({**rec, "t_send": 10**400}, {**rec, "p": {**rec["p"], "pos": [10**400, 0]}}):
         with pytest.raises(ValueError, match="outside"):
             from_log_record(bad)
+
+
+def test_unencodable_string_raises_and_leaves_the_packer_usable() -> None:
+    with pytest.raises(ValueError):
+        encode(pose(incarnation="\ud800"))  # lone surrogate: not UTF-8
+    assert dec(encode(pose())) == pose()

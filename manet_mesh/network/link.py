@@ -8,7 +8,8 @@ it until t_send + delay (sim time) or drops it.
 
 Invariants
 - Range is the sender's: a message from i reaches j iff ||p_j - p_i|| <= r_max[i] (touching the
-  disk counts), exactly `radio.radio_graph`'s g_ij, so links are asymmetric when radii differ.
+  disk counts), bit for bit `radio.radio_graph`'s g_ij (same hypot near the circle), so links
+  are asymmetric when radii differ.
   With `los`, r_max[i] is multiplied by `los_factor` once when any wall segment touches the
   straight line between the two (several walls do not compound).
 - The fate of a message depends only on (seed, src, dst, seq) and the two positions: never on
@@ -33,6 +34,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Final, Literal
 
+import numpy as np
+
 from manet_mesh.geometry import Segment, segments_cross
 
 JitterKind = Literal["constant", "uniform", "normal"]
@@ -43,6 +46,10 @@ _DOMAIN: Final = b"manet-link/1"
 _U53: Final = 2.0**-53
 _MASK64: Final = (1 << 64) - 1
 _WORDS: Final = struct.Struct("<3Q")  # the digest as three little-endian uint64
+# math.hypot and numpy's (libm) hypot differ by up to 1 ulp (measured: 0.7 % of random pairs,
+# and then the in-range decision flips for points on the circle).  Within this relative band
+# of r_max the distance is recomputed exactly as radio_graph does, so the two always agree.
+_HYPOT_BAND: Final = 8 * 2.0**-52
 
 
 def _is_real(x: object) -> bool:
@@ -227,9 +234,11 @@ class LinkModel:
             raise ValueError(f"unknown node {bad!r} (no r_max)")
         sx, sy = sender_pos
         rx, ry = receiver_pos
-        d = math.hypot(rx - sx, ry - sy)
+        d = math.hypot(sx - rx, sy - ry)
         if d != d:
             raise ValueError(f"position is NaN: sender {sender_pos!r}, receiver {receiver_pos!r}")
+        if abs(d - r) <= _HYPOT_BAND * r:
+            d = float(np.hypot(sx - rx, sy - ry))  # radio_graph's g_ij, bit for bit
         if d > r:
             return False
         if not p.los or d <= r * p.los_factor or not self._walls:

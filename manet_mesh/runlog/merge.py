@@ -241,10 +241,19 @@ def merge_run(
     for (step, col), rec in sorted(states.items()):
         last_t[names[col]], last_step[names[col]] = float(rec["t"]), step
     chains = _chains(logs)
-    events = _events(logs, extra_events, last_t)
+    extra = list(extra_events)
+    events = _events(logs, extra, last_t)
+    # Nodes that ran to the end stop a step apart in real time (each sees the end of the run
+    # at its own phase): keep the steps every one of them reported, so the last sample is not
+    # a half-empty swarm.  A node that died (node_lost) does not hold the run back.
+    lost = {str(e.get("node")) for e in extra if e.get("kind") == "node_lost"}
+    lost |= {g.name for g in logs if g.truncated}
+    finishers = [last_step[n] for n in names if n in last_step and n not in lost]
+    end = min(finishers) if finishers else None
     by_step: dict[int, list[dict[str, Any]]] = {}
     for (step, _), rec in sorted(states.items(), key=lambda kv: (kv[0][0], kv[1]["t"], kv[0][1])):
-        by_step.setdefault(step, []).append(rec)
+        if end is None or step <= end:
+            by_step.setdefault(step, []).append(rec)
     every = scene_every if scene_every is not None else max(1, round(1.0 / float(scenario["T"])))
     meta = {"scenario": str(scenario["name"]), "seed": str(scenario["seed"]), "run_id": rid,
             "merged_from": f"{len(logs)} node logs", **(metadata or {})}
