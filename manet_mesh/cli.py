@@ -73,6 +73,9 @@ def _launch(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_out_dir(sc)
     opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration)
     status, la = run_launch(sc, out, opts)
+    if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
+        print("manet-mesh launch: no node log was written", file=sys.stderr)
+        return status or 1
     report = merge_run(out, extra_events=la.events)
     if report.truncated:
         print(f"  truncated node logs (recovered up to the cut): {report.truncated}")

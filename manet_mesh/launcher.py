@@ -182,6 +182,8 @@ def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int,
     finally:
         la.stop()
         signal.signal(signal.SIGTERM, previous)
-    if status == 0 and any(c.proc.returncode not in (0, -signal.SIGTERM) for c in la.children):
+    # A node killed by a signal is an injected fault the run survives (node_lost says so);
+    # a node that exited with an error status is a failure of the run.
+    if status == 0 and any((c.proc.returncode or 0) > 0 for c in la.children):
         status = 1
     return status, la

@@ -219,17 +219,19 @@ class NodeProcess:
     # -- one control step (both clocks) ----------------------------------------------------
     def _supervise(self, step: int, t: float, poses: dict[str, Pose]) -> None:
         """Base only: the paper's supervisor over every pose of this step."""
-        pos = np.array([self.node.pos if n == self.cfg.name else poses[n].pos
+        pos = np.array([self.node.pos if n == self.cfg.name else
+                        poses[n].pos if n in poses else (math.nan, math.nan)
                         for n in self.names], dtype=np.float64)
+        members = tuple(i for i in range(1, len(self.names) - 1) if self.names[i] in poses)
         ok = bridge_holds(pos, self.sup.r_max)
         if ok != self.connected:
             self.log.event(t, "agent", "reconnected" if ok else "disconnected",
                            "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost"))
             self.connected = ok
         if step == 0 and self.sup.view is None:
-            first, _ = self.sup.update(pos)
+            first, _ = self.sup.update(pos, members)
             self._publish_chain(0, t, first)
-        view, reason = self.sup.update(pos)
+        view, reason = self.sup.update(pos, members)
         t_next = t + self.cfg.scenario.T
         if reason is not None:
             self.log.event(t_next, "base", "chain_changed", f"epoch {view.epoch}: {reason}")
@@ -330,8 +332,9 @@ class NodeProcess:
                 return
             self._send(self._pose(k, t))
             if self.is_base:
-                others = {n: p for n, p in self.latest.items()}
-                if all(n in others for n in self.names if n != self.cfg.name):
+                others = {n: p for n, p in self.latest.items() if n in self.live}
+                if self.sup.view is not None or all(
+                        n in others for n in self.names if n != self.cfg.name):
                     self._supervise(k, t, others)
             self._control(k, t, late > period / 2)
             self.log.maybe_flush(time.time())

@@ -30,19 +30,24 @@ class Supervisor:
     margin: float = 0.0  # a new chain's links must be this much shorter than r_max [m]
     view: ChainView | None = None
 
-    def update(self, positions: NDArray[np.float64]) -> tuple[ChainView, str | None]:
+    def update(self, positions: NDArray[np.float64],
+               members: tuple[int, ...] | None = None) -> tuple[ChainView, str | None]:
         """This step's chain, and a reason string when it changed (a new epoch).
 
+        `members`: the antennas alive (default all); a lost one is dropped from the kept chain,
+        and the chain it leaves behind is judged like any other (kept if connected).
         A new greedy chain whose links come within `margin` of r_max is not adopted while the
         previous chain holds: the decision takes effect a step later, after both ends of a
         link may have moved v_max T apart, and a link taken at 23.4 m of 24 broke that way.
         """
         prev = self.view.order if self.view is not None else None
-        decision = virtual_chain(positions, self.r_max - self.margin, prev)
+        if members is not None and prev is not None and not set(prev) <= set(members):
+            prev = tuple(i for i in prev if i in members)  # a lost antenna leaves the chain
+        decision = virtual_chain(positions, self.r_max - self.margin, prev, members)
         order, link = decision.order, decision.agent_link
         reason = "greedy chain of every antenna" if decision.complete else "kept previous"
         if not decision.complete and not chain_is_connected(positions, self.r_max, order):
-            order = greedy_chain(positions, self.r_max)
+            order = greedy_chain(positions, self.r_max, members)
             link = closest_antenna(positions, order) if order else None
             reason = "previous chain broken: partial greedy chain"
         if self.view is not None and (order, link) == (self.view.order, self.view.agent_link):

@@ -28,6 +28,11 @@ Invariants
   receipt and restarts the count when a Pose announces a new incarnation.
 - `to_log_record` is the envelope itself as a JSON-friendly dict, so a log holds the wire
   content and `from_log_record` parses it with the same validator.
+- Node names are 1..64-char strings; incarnation ids too; Bye.reason at most 256 chars.
+
+Speed: well-formed traffic goes through inlined fast-path predicates (about half of decode
+is msgpack itself); anything they do not accept falls back to the reference validator
+`_parse`, which is also what explains a rejection.  Tests check the two agree.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ import threading
 from collections import deque
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, ClassVar, Final, TypeAlias
 
 import msgpack
@@ -108,7 +114,9 @@ class Bye:
 
 
 Message: TypeAlias = Pose | ChainMsg | Bye
-MESSAGE_TYPES: Final[Mapping[str, type[Message]]] = {"pose": Pose, "chain": ChainMsg, "bye": Bye}
+MESSAGE_TYPES: Final[Mapping[str, type[Message]]] = MappingProxyType(
+    {"pose": Pose, "chain": ChainMsg, "bye": Bye}
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -493,19 +501,7 @@ def _fast(env: Any, known: Collection[str], max_nodes: int) -> Message | None:
             and -MAX_VEL <= vy <= MAX_VEL
         ):
             return None
-        # _new_pose inlined (saves the call, ~0.4 us here)
-        o: Pose = object.__new__(Pose)
-        s0, s1, s2, s3, s4, s5, s6, s7, s8 = _POSE_SET
-        s0(o, src)
-        s1(o, seq)
-        s2(o, t)
-        s3(o, step)
-        s4(o, (x, y))
-        s5(o, (vx, vy))
-        s6(o, held)
-        s7(o, done)
-        s8(o, inc)
-        return o
+        return _new_pose(src, seq, t, step, (x, y), (vx, vy), held, done, inc)
     if typ == "chain":
         if tuple(p) != _CHAIN_ORDER:
             return None
@@ -599,6 +595,8 @@ def _fast_envelope(msg: Message) -> dict[str, Any] | None:
 
     Names are checked locally (1..64 chars), the roster only on receipt.
     """
+    if type(msg) is not Pose and type(msg) is not ChainMsg:
+        return None
     src = msg.src
     src_ok = type(src) is str and 0 < len(src) <= MAX_NAME_CHARS
     if type(msg) is Pose:
@@ -623,7 +621,7 @@ def _fast_envelope(msg: Message) -> dict[str, Any] | None:
             return None
         p = {"applies_step": msg.applies_step, "epoch": msg.epoch, "order": list(order),
              "agent_link": link}  # fmt: skip
-    else:
+    else:  # pragma: no cover - excluded by the guard above
         return None
     return {"v": WIRE_VERSION, "type": msg.TYPE, "src": src, "seq": msg.seq,
             "t_send": msg.t_send, "p": p}  # fmt: skip

@@ -83,11 +83,15 @@ class ChainDecision:
 
 
 def virtual_chain(
-    positions: FloatArray, r_max: FloatArray, previous: Chain | None
+    positions: FloatArray, r_max: FloatArray, previous: Chain | None,
+    members: Chain | None = None,
 ) -> ChainDecision:
-    """Section 3.2 steps 1-4: the new greedy chain when complete, else the previous one."""
-    n = np.asarray(positions).shape[0] - 2
-    fresh = greedy_chain(positions, r_max)
+    """Section 3.2 steps 1-4: the new greedy chain when complete, else the previous one.
+
+    `members` are the antennas alive (default: all); "complete" means every one of them.
+    """
+    n = np.asarray(positions).shape[0] - 2 if members is None else len(members)
+    fresh = greedy_chain(positions, r_max, members)
     complete = len(fresh) == n
     order = fresh if complete or previous is None else previous
     candidates = order or fresh

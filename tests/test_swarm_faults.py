@@ -1,0 +1,125 @@
+"""Faults injected into a live swarm of real processes: a killed node, Ctrl-C, a killed launcher.
+
+Each test starts `manet-mesh launch` as a child in its own session, waits on conditions with
+deadlines (files appearing, logs growing), injects the fault by PID, and always ends both
+process groups it started (the launcher's and the nodes') in `finally`, by PID.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from manet_mesh.runlog.reader import read_run
+
+
+def wait_for(cond: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)  # polling period of a condition with a deadline, not a sync sleep
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def pids_of(out: Path) -> dict[str, int]:
+    try:
+        return {k: int(v) for k, v in json.loads((out / "pids.json").read_text()).items()}
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+@contextlib.contextmanager
+def launched(out: Path, *args: str) -> Iterator[subprocess.Popen[bytes]]:
+    cmd = [sys.executable, "-m", "manet_mesh.cli", "launch", "two-walls", "--out", str(out),
+           "--no-plots", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        yield proc
+    finally:
+        groups = {proc.pid} | ({min(pids_of(out).values())} if pids_of(out) else set())
+        for pgid in groups:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(pgid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=10)
+
+
+def stepping(out: Path, name: str = "agent", size: int = 30_000) -> Callable[[], bool]:
+    """True once `name`'s node log holds about a second of flushed steps."""
+    path = out / "nodes" / f"{name}.mcap"
+    return lambda: path.exists() and path.stat().st_size > size
+
+
+def test_sigkill_of_an_antenna_is_survived(tmp_path: Path) -> None:
+    with launched(tmp_path, "--clock", "lockstep") as proc:
+        wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
+        wait_for(stepping(tmp_path), 120, "the swarm to step")
+        victim = pids_of(tmp_path)["antenna-4"]
+        os.kill(victim, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=300)
+        text = out.decode(errors="replace")
+        assert proc.returncode == 0, text
+    run = read_run(tmp_path)
+    lost = [e for e in run.events if e["kind"] == "node_lost"]
+    assert lost and lost[0]["node"] == "antenna-4" and "-9" in lost[0]["detail"], lost
+    k4 = run.index("antenna-4")
+    import numpy as np
+
+    assert np.isnan(run.pos[-1, k4]).all()  # it stopped logging when it died
+    assert not np.isnan(np.delete(run.pos[-1], k4, axis=0)).any()  # the others went on
+    last_chain = run.chains[-1]
+    assert "antenna-4" not in last_chain["order"]
+    assert not [n for n, p in pids_of(tmp_path).items() if alive(p)]
+
+
+def test_ctrl_c_stops_every_node(tmp_path: Path) -> None:
+    with launched(tmp_path, "--clock", "realtime", "--speed", "4") as proc:
+        wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
+        wait_for(stepping(tmp_path, size=5_000), 120, "the swarm to step")
+        os.kill(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=60)
+        assert proc.returncode == 130
+        pids = pids_of(tmp_path)
+        wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
+    assert (tmp_path / "run.mcap").exists()  # what ran until Ctrl-C is merged and kept
+
+
+def test_nodes_exit_when_the_launcher_is_killed(tmp_path: Path) -> None:
+    with launched(tmp_path, "--clock", "realtime", "--speed", "4") as proc:
+        wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
+        pids = pids_of(tmp_path)
+        wait_for(lambda: all(alive(p) for p in pids.values()), 30, "nodes running")
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        wait_for(lambda: not any(alive(p) for p in pids.values()), 10,
+                 "orphaned nodes to notice their parent is gone")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM])
+def test_sigterm_to_the_launcher_stops_the_run(tmp_path: Path, sig: signal.Signals) -> None:
+    with launched(tmp_path, "--clock", "lockstep") as proc:
+        wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
+        wait_for(stepping(tmp_path, size=5_000), 120, "the swarm to step")
+        os.kill(proc.pid, sig)
+        proc.communicate(timeout=60)
+        assert proc.returncode != 0
+        pids = pids_of(tmp_path)
+        wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
