@@ -141,6 +141,15 @@ class NodeProcess:
             return
         if msg.src == self.cfg.name:
             return
+        if isinstance(msg, Pose) and self.live.get(msg.src) != msg.incarnation:
+            # Only the process holding the liveliness token of that name may speak for it:
+            # a forged "restart" (new incarnation, seq 0) would otherwise reset the seq filter.
+            self._reject(f"pose.incarnation {msg.incarnation!r} is not the live one of "
+                         f"{msg.src}", msg.src)
+            return
+        if isinstance(msg, ChainMsg) and msg.src != "base":
+            self._reject(f"chain from {msg.src}: only the base publishes the chain", msg.src)
+            return
         stale = self.seq_filter.accept(msg)
         if stale is not None:
             self._reject(stale.reason, msg.src)
