@@ -65,10 +65,11 @@ def test_round_trip_and_embedded_schemas(tmp_path: Path) -> None:
     assert log.metadata == {"name": "antenna-1", "run_id": "r1", "incarnation": "a1b2",
                             "clock": "lockstep", "node_log_version": "1"}
     assert [r["pos"] for r in log.leaf("state")] == [[12.0 + k, 0.5] for k in range(5)]
-    assert log.leaf("tx")[2] == {"t": 0.6, "type": "pose", "seq": 2, "bytes": 120}
-    assert log.leaf("rx")[1] == {"t": 0.0, "src": "agent", "type": "pose", "seq": 0,
-                                 "t_send": -0.02, "delivered": False, "reason": "out of range",
-                                 "delay": None}
+    tx, rx = log.leaf("tx")[2], log.leaf("rx")[1]
+    assert tx.pop("wall") > 1e9 and rx.pop("wall") > 1e9  # wall clock stamps [s]
+    assert tx == {"t": 0.6, "type": "pose", "seq": 2, "bytes": 120}
+    assert rx == {"t": 0.0, "src": "agent", "type": "pose", "seq": 0,
+                  "t_send": -0.02, "delivered": False, "reason": "out of range", "delay": None}
     used = log.leaf("used")[3]
     assert used["neighbours"] == [{"name": "base", "age": 0.01}, {"name": "agent", "age": 0.31}]
     assert used["deadline_missed"] is True and used["compute_us"] == 412.5

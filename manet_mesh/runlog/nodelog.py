@@ -208,7 +208,7 @@ class NodeLogWriter:
     def tx(self, t: float, msg_type: str, seq: int, nbytes: int) -> None:
         """A message this node published: its type, sequence number and encoded size [B]."""
         record = {"t": float(t), "type": str(msg_type), "seq": operator.index(seq),
-                  "bytes": operator.index(nbytes)}
+                  "bytes": operator.index(nbytes), "wall": time.time()}  # [s since epoch]
         self._write(schemas.node_topic(self.name, "tx"), "tx", t, record)
 
     def rx(
@@ -220,6 +220,7 @@ class NodeLogWriter:
             "t": float(t), "src": str(src), "type": str(msg_type), "seq": operator.index(seq),
             "t_send": float(t_send), "delivered": bool(delivered), "reason": str(reason),
             "delay": None if delay is None else float(delay),
+            "wall": time.time(),  # when the node loop took it from the queue [s since epoch]
         }
         self._write(schemas.node_topic(self.name, "rx"), "rx", t, record)
 

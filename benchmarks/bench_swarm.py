@@ -1,0 +1,189 @@
+"""The swarm as processes: lockstep rate, pose latency vs bare Zenoh, RSS, real-time capacity.
+
+    python -m benchmarks.bench_swarm [--sizes 7,10,20,50] [--rt-sizes 10,20,30,40]
+
+Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
+- lockstep steps/s: steps logged by the agent / wall time between its first and last state
+  (process start-up excluded), open field, N antennas.
+- pose latency: wall time from a node's tx record to each receiver's rx record for the same
+  (src, seq) in a real-time run (Zenoh + callback queue + loop pick-up), next to a bare Zenoh
+  pub/sub between two processes at the same rate and size.
+- RSS: VmRSS of every node process, read from /proc mid-run.
+- real-time capacity: fraction of missed deadlines (a step started > T/2 late) at T = 0.3 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from manet_mesh.launcher import LaunchOptions, run_launch
+from manet_mesh.runlog.nodelog import read_node_log
+from manet_mesh.scenario import load_scenario
+
+FIELD = """name = "bench-{n}"
+seed = 3
+duration = {duration}
+T = 0.3
+gain = 0.5
+linger = 0.0
+[defaults]
+r_max = 24.0
+d_max = 16.0
+d_min = 6.0
+v_max = 1.5
+[base]
+position = [0.0, 0.0]
+[antennas]
+count = {n}
+square = {side}
+[agent]
+kind = "robot"
+start = [10.0, 10.0]
+route = [{{ goal = [0.0, 1000.0] }}]
+"""
+
+
+def field_scenario(tmp: Path, n: int, duration: float) -> Path:
+    side = max(50.0, 11.0 * math.sqrt(n))
+    path = tmp / f"bench-{n}.toml"
+    path.write_text(FIELD.format(n=n, duration=duration, side=side))
+    return path
+
+
+def percentile(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))]
+
+
+def lockstep_rate(n: int, steps: int) -> float:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        sc = load_scenario(field_scenario(tmp, n, (steps - 1) * 0.3))
+        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="lockstep", progress=False))
+        log = read_node_log(tmp / "run" / "nodes" / "agent.mcap", ["state"])
+        if status != 0 or log.first_wall_ns is None or log.last_wall_ns is None:
+            raise RuntimeError(f"lockstep run of {n} antennas failed (status {status})")
+        return len(log.leaf("state")) / ((log.last_wall_ns - log.first_wall_ns) / 1e9)
+
+
+def realtime_stats(n: int, duration: float) -> dict[str, float]:
+    """Missed deadlines, pose latency and RSS of one real-time run (speed 1)."""
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        sc = load_scenario(field_scenario(tmp, n, duration))
+        rss: list[float] = []
+
+        def sample_rss() -> None:
+            pids_file = tmp / "run" / "pids.json"
+            deadline = time.monotonic() + 60 + duration
+            while time.monotonic() < deadline and not (tmp / "run" / "nodes" / "agent.mcap"
+                                                      ).exists():
+                time.sleep(0.2)  # polling for start-up, bounded by the deadline
+            time.sleep(duration / 2 + 8)  # mid-run (after the t0 offset)
+            with pids_file.open() as fh:
+                for pid in json.load(fh).values():
+                    try:
+                        status = Path(f"/proc/{pid}/status").read_text()
+                    except FileNotFoundError:
+                        continue
+                    kb = next(int(x.split()[1]) for x in status.splitlines()
+                              if x.startswith("VmRSS"))
+                    rss.append(kb / 1024)
+
+        th = threading.Thread(target=sample_rss, daemon=True)
+        th.start()
+        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="realtime", progress=False))
+        th.join(timeout=5)
+        missed = total = 0
+        tx: dict[tuple[str, int], float] = {}
+        rx: list[tuple[str, int, float]] = []
+        for path in (tmp / "run" / "nodes").glob("*.mcap"):
+            log = read_node_log(path, ["used", "tx", "rx"])
+            for u in log.leaf("used"):
+                total += 1
+                missed += bool(u["deadline_missed"])
+            for r in log.leaf("tx"):
+                if r["type"] == "pose":
+                    tx[(log.name, r["seq"])] = r["wall"]
+            rx.extend((r["src"], r["seq"], r["wall"]) for r in log.leaf("rx"))
+        lat = [(w - tx[(s, q)]) * 1e3 for s, q, w in rx if (s, q) in tx]
+        return {"status": status, "missed_pct": 100.0 * missed / max(1, total),
+                "steps": total, "lat_p50_ms": percentile(lat, 0.5),
+                "lat_p99_ms": percentile(lat, 0.99),
+                "rss_mb_median": statistics.median(rss) if rss else math.nan}
+
+
+BARE_SUB = """
+import sys, time, zenoh, json
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"'); conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
+got = []
+with zenoh.open(conf) as s:
+    sub = s.declare_subscriber("bench/bare", lambda smp: got.append(time.time() - float(
+        bytes(smp.payload.to_bytes())[:20].decode())))
+    print("ready", flush=True)
+    sys.stdin.readline()
+print(json.dumps(got), flush=True)
+"""
+
+
+def bare_zenoh_latency(count: int = 200, rate: float = 10.0) -> tuple[float, float]:
+    """One-way latency [ms] of a bare Zenoh pub/sub between two processes, 150 B at `rate`."""
+    from manet_mesh.launcher import free_port
+    from manet_mesh.transport import zenoh_config
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    sub = subprocess.Popen([sys.executable, "-c", BARE_SUB, ep], stdin=subprocess.PIPE,
+                           stdout=subprocess.PIPE, text=True)
+    try:
+        assert sub.stdout is not None and sub.stdin is not None
+        sub.stdout.readline()
+        import zenoh
+
+        with zenoh.open(zenoh_config(connect=[ep])) as s:
+            pub = s.declare_publisher("bench/bare")
+            time.sleep(1.0)  # let the link come up before timing (not synchronisation of data)
+            for _ in range(count):
+                pub.put(f"{time.time():<20.6f}".encode() + b"x" * 130)
+                time.sleep(1.0 / rate)  # the publication rate under test
+        sub.stdin.write("\n")
+        sub.stdin.flush()
+        lat = [x * 1e3 for x in json.loads(sub.stdout.readline())]
+    finally:
+        sub.kill()
+        sub.wait()
+    return percentile(lat, 0.5), percentile(lat, 0.99)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sizes", default="7,10,20,50")
+    ap.add_argument("--rt-sizes", default="10,20,30,40")
+    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--rt-duration", type=float, default=20.0)
+    a = ap.parse_args()
+    for n in (int(x) for x in a.sizes.split(",")):
+        print(f"lockstep  {n:3d} antennas: {lockstep_rate(n, a.steps):7.1f} steps/s", flush=True)
+    p50, p99 = bare_zenoh_latency()
+    print(f"bare zenoh pub/sub, 2 processes: one-way p50 {p50:.2f} ms  p99 {p99:.2f} ms",
+          flush=True)
+    for n in (int(x) for x in a.rt_sizes.split(",")):
+        st = realtime_stats(n, a.rt_duration)
+        print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
+              f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
+              f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms; RSS median "
+              f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
