@@ -28,6 +28,7 @@ import queue
 import signal
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -141,9 +142,12 @@ class NodeProcess:
             return
         if msg.src == self.cfg.name:
             return
-        if isinstance(msg, Pose) and self.live.get(msg.src) != msg.incarnation:
+        live_inc = self.live.get(msg.src)
+        if isinstance(msg, Pose) and live_inc is not None and live_inc != msg.incarnation:
             # Only the process holding the liveliness token of that name may speak for it:
             # a forged "restart" (new incarnation, seq 0) would otherwise reset the seq filter.
+            # (Before its token is seen, a name's poses are taken: tokens and messages travel
+            # on different subscriptions, so the first pose may overtake the token.)
             self._reject(f"pose.incarnation {msg.incarnation!r} is not the live one of "
                          f"{msg.src}", msg.src)
             return
@@ -194,9 +198,11 @@ class NodeProcess:
             self.log.chain(self.node_t(), view.epoch, list(msg.order), msg.agent_link)
         self.view = view
 
-    def pump(self, until_wall: float) -> None:
-        """Handle inbound items until the wall deadline (returns early when asked to stop)."""
+    def pump(self, until_wall: float, done: Callable[[], bool] | None = None) -> None:
+        """Handle inbound items until the wall deadline or until `done()` holds."""
         while not self.stopping:
+            if done is not None and done():
+                return
             left = until_wall - time.monotonic()
             try:
                 item = self.tr.inbox.get(timeout=max(0.0, min(left, 0.2)))
@@ -278,7 +284,8 @@ class NodeProcess:
             if time.monotonic() > deadline:
                 missing = sorted(set(self.names) - set(self.live) - {self.cfg.name})
                 raise TimeoutError(f"{self.cfg.name}: nodes never came alive: {missing}")
-            self.pump(time.monotonic() + 0.1)
+            self.pump(time.monotonic() + 0.5,
+                      lambda: set(self.names) <= set(self.live) | {self.cfg.name})
 
     def run_lockstep(self) -> None:
         sc = self.cfg.scenario
@@ -290,13 +297,12 @@ class NodeProcess:
             self._t = t
             self._send(self._pose(k, t))
             deadline = time.monotonic() + self.cfg.step_timeout
-            while not self._barrier_done(k):
-                if self.stopping:
-                    return
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"{self.cfg.name}: step {k} barrier timed out; "
-                                       f"have {sorted(self.poses.get(k, {}))}")
-                self.pump(min(deadline, time.monotonic() + 0.05))
+            self.pump(deadline, lambda k=k: self._barrier_done(k))  # type: ignore[misc]
+            if self.stopping:
+                return
+            if not self._barrier_done(k):
+                raise TimeoutError(f"{self.cfg.name}: step {k} barrier timed out; "
+                                   f"have {sorted(self.poses.get(k, {}))}")
             here = self.poses.pop(k, {})
             agent = here.get("agent") if self.cfg.name != "agent" else None
             done_at = self.node.done_at if agent is None else agent.done_at
