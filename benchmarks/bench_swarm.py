@@ -44,18 +44,22 @@ v_max = 1.5
 position = [0.0, 0.0]
 [antennas]
 count = {n}
-square = {side}
+init = "explicit"
+positions = {positions}
 [agent]
 kind = "robot"
-start = [10.0, 10.0]
-route = [{{ goal = [0.0, 1000.0] }}]
+start = [{agent_x}, 0.0]
+route = [{{ goal = [{agent_x}, 1000.0] }}]
 """
 
 
 def field_scenario(tmp: Path, n: int, duration: float) -> Path:
-    side = max(50.0, 11.0 * math.sqrt(n))
+    """N antennas in a line 9 m apart (the paper's random start does not chain 50), the robot
+    at its far end heading away: every link is busy and the chain stretches."""
+    positions = [[9.0 * (i + 1), 0.0] for i in range(n)]
     path = tmp / f"bench-{n}.toml"
-    path.write_text(FIELD.format(n=n, duration=duration, side=side))
+    path.write_text(FIELD.format(n=n, duration=duration, positions=positions,
+                                 agent_x=9.0 * (n + 1)))
     return path
 
 

@@ -12,7 +12,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from manet_mesh.initial import InitialisationError
+from manet_mesh.initial import InitialisationError, initial_positions
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 
 EXIT_BAD_INPUT = 2
@@ -70,6 +70,7 @@ def _launch(args: argparse.Namespace) -> int:
     if warning:
         print(f"manet-mesh launch: warning: T_c + jitter = {link.tc + link.jitter:g} s >= "
               f"T = {sc.T:g} s (the paper requires T > T_c)", file=sys.stderr)
+    initial_positions(sc)  # refuse an impossible start before any process starts
     out = Path(args.out) if args.out else default_out_dir(sc)
     opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration)
     status, la = run_launch(sc, out, opts)

@@ -84,7 +84,8 @@ class Launcher:
                 "--run-dir", str(self.out), "--clock", o.clock, "--speed", str(o.speed),
                 "--t0", repr(t0), "--tc", repr(lk.tc), "--jitter", repr(lk.jitter),
                 "--jitter-kind", lk.jitter_kind, "--loss", repr(lk.loss),
-                "--parent-pid", str(os.getpid())]
+                "--parent-pid", str(os.getpid()),
+                "--startup-timeout", repr(o.startup_timeout)]
         if lk.los:
             argv.append("--los")
         if o.duration is not None:
@@ -105,7 +106,8 @@ class Launcher:
                        "seed": self.sc.seed, "clock": self.opts.clock,
                        "speed": self.opts.speed, "link": self.opts.link.__dict__}, fh, indent=2)
         # Realtime: sim t = 0 a little after every process has had time to import and join.
-        t0 = time.time() + (8.0 + 0.4 * len(self.sc.nodes) if self.opts.clock == "realtime"
+        # (imports alone take ~1.5 s of CPU per process on 2 cores)
+        t0 = time.time() + (10.0 + 1.0 * len(self.sc.nodes) if self.opts.clock == "realtime"
                             else 0.0)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)

@@ -33,6 +33,8 @@ def parser(role: str) -> argparse.ArgumentParser:
     p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
     p.add_argument("--duration", type=float, help="override the scenario duration [s]")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
+    p.add_argument("--startup-timeout", type=float, default=60.0,
+                   help="wait this long for every node to come alive [wall s]")
     return p
 
 
@@ -51,4 +53,4 @@ def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig
         link=LinkParams(tc=a.tc, jitter=a.jitter, jitter_kind=a.jitter_kind, loss=a.loss,
                         los=a.los),
         parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
-        duration=a.duration)
+        duration=a.duration, startup_timeout=a.startup_timeout)

@@ -158,15 +158,17 @@ class NodeProcess:
         if stale is not None:
             self._reject(stale.reason, msg.src)
             return
+        lockstep = self.cfg.clock == "lockstep"
         if isinstance(msg, Pose):
             self.latest[msg.src] = msg
-            self.poses.setdefault(msg.step, {})[msg.src] = msg
-            if self.cfg.clock == "realtime":
+            if lockstep:  # kept by step until the barrier of that step
+                self.poses.setdefault(msg.step, {})[msg.src] = msg
+            else:
                 self._schedule(msg, float(self.node.pos[0]), float(self.node.pos[1]))
         elif isinstance(msg, ChainMsg):
-            self.chains[msg.applies_step] = msg
-            if self.cfg.clock == "realtime" and (self.view is None
-                                                  or msg.epoch >= self.view.epoch):
+            if lockstep:
+                self.chains[msg.applies_step] = msg
+            elif self.view is None or msg.epoch >= self.view.epoch:
                 self._adopt(msg)
         elif isinstance(msg, Bye):
             self.said_bye.add(msg.src)
@@ -257,8 +259,9 @@ class NodeProcess:
                        tuple(self.names[i] for i in view.order),
                        None if view.agent_link is None else self.names[view.agent_link])
         self._send(msg)
-        self.chains[applies] = msg
-        if self.cfg.clock == "realtime":  # the base follows its own decision at once
+        if self.cfg.clock == "lockstep":
+            self.chains[applies] = msg
+        else:  # the base follows its own decision at once
             self._adopt(msg)
 
     def _control(self, step: int, t: float, deadline_missed: bool) -> None:
@@ -376,6 +379,10 @@ def main(cfg: NodeConfig) -> int:
         signal.signal(signal.SIGINT, on_term)
         try:
             proc.wait_for_members()
+            late = time.time() - cfg.t0_wall
+            if cfg.clock == "realtime" and late > 0:
+                log.event(0.0, cfg.name, "late_start",
+                          f"every node alive {late:.1f} s after the agreed sim t = 0")
             if cfg.clock == "lockstep":
                 proc.run_lockstep()
             else:

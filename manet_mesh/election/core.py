@@ -1,0 +1,275 @@
+"""The part of the election every node runs: epochs, hops with acks, commits, link watch.
+
+`NodeCore` is subclassed by `protocol.ElectionNode`, which adds the base's rounds.  Rules
+here (the invariants are listed in protocol.py):
+- round traffic (Token, Probe, Report, Ack) of an epoch below `seen` is dropped; a higher
+  epoch first moves `seen` up and forgets the older round (pending sends, handled keys);
+- each hop is sent until acknowledged (at most `max_resends` more times), each hop key is
+  handled once per epoch and a duplicate only gets its Ack again, so loss and duplication
+  change nothing but timing;
+- a Commit is adopted iff its epoch is above the committed one: idempotent, never backwards.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from manet_mesh.election import knowledge as kn
+from manet_mesh.election.messages import (
+    Ack,
+    AgentSeen,
+    Commit,
+    Committed,
+    ElectionParams,
+    Heard,
+    Message,
+    Output,
+    Probe,
+    Report,
+    Role,
+    Stretched,
+    Token,
+    Vec,
+)
+
+Reliable = Token | Probe | Report
+
+
+def key_of(msg: Reliable) -> str:
+    """The hop a reliable message stands for; one per node and epoch."""
+    if isinstance(msg, Report):
+        return f"report:{msg.stage}"
+    return "token" if isinstance(msg, Token) else "probe"
+
+
+@dataclass(slots=True)
+class _Pending:
+    msg: Reliable
+    due: float  # next resend [s]
+    tries: int = 0
+
+
+class NodeCore:
+    """Protocol state shared by every role; no I/O, `now` is always passed in."""
+
+    def __init__(self, name: str, role: Role, *, params: ElectionParams,
+                 persisted_epoch: int = 0) -> None:
+        if name not in params.r_max:
+            raise ValueError(f"{name!r} has no r_max in the election parameters")
+        self.name, self.role, self.params = name, role, params
+        self.rank = {a: i for i, a in enumerate(params.antennas)}
+        self.seen = persisted_epoch  # highest epoch seen; never decreases
+        self.committed: Committed | None = None  # its epoch never decreases
+        self.view = kn.View()
+        self._done: dict[str, Ack] = {}  # hop keys handled in epoch `seen` -> the Ack sent
+        self._pending: dict[str, _Pending] = {}  # unacknowledged hops of epoch `seen`
+        self._gossip_due = math.inf  # [s]
+        self._report_due = -math.inf  # [s]
+        self._nonce = 0
+        self._relayed: dict[str, int] = {}  # origin -> highest Stretched nonce relayed
+
+    # -- inputs ------------------------------------------------------------------------------
+    def on_tick(self, now: float, own_pos: Vec, neighbours: Mapping[str, Heard],
+                alive: frozenset[str]) -> Output:
+        """Periodic input: fresh knowledge and the timers (resends, gossip, rounds)."""
+        self.view = kn.View(now, own_pos, neighbours, alive)
+        out = Output()
+        for key, p in list(self._pending.items()):
+            if now + 1e-9 < p.due:
+                continue
+            if p.tries >= self.params.max_resends:
+                del self._pending[key]
+                out.events.append(("hop_abandoned", f"epoch {p.msg.epoch} {key} to {p.msg.to}"))
+                continue
+            p.tries += 1
+            p.due = now + self.params.resend
+            out.messages.append(p.msg)
+        if self.committed is not None and now + 1e-9 >= self._gossip_due:
+            self._gossip_due = now + self.params.gossip_period
+            out.messages.append(self.committed.to_message(self.name))
+        self._watch_link(now, out)
+        self._tick_rounds(now, out)
+        return out
+
+    def on_message(self, msg: Message, now: float) -> Output:
+        """A received message (possibly late, duplicated, or meant for another node)."""
+        out = Output()
+        if (msg.to is not None and msg.to != self.name) or msg.src == self.name:
+            return out  # overheard: the radio is a broadcast medium
+        if isinstance(msg, Commit):
+            self._on_commit(msg, now, out)
+        elif isinstance(msg, Stretched):
+            self._on_stretched(msg, now, out)
+        elif self._current(msg.epoch, now, out):
+            if isinstance(msg, Ack):
+                p = self._pending.get(msg.key)
+                if p is not None and p.msg.to == msg.src:
+                    del self._pending[msg.key]
+                return out
+            key = key_of(msg)
+            ack = Ack(self.name, msg.src, msg.epoch, key)
+            out.messages.append(ack)
+            if key in self._done:
+                return out  # a duplicate: acknowledged again, handled once
+            self._done[key] = ack
+            if isinstance(msg, Token):
+                self._on_token(msg, now, out)
+            elif isinstance(msg, Probe):
+                self._on_probe(msg, now, out)
+            else:
+                self._on_report(msg, now, out)
+        return out
+
+    # -- epochs and hops ---------------------------------------------------------------------
+    def _current(self, epoch: int, now: float, out: Output) -> bool:
+        """Accept round traffic of epoch >= seen (moving up to it); reject older epochs."""
+        if self._is_stale(epoch):
+            return False
+        if epoch > self.seen:
+            self._advance(epoch, now, out)
+        return True
+
+    def _is_stale(self, epoch: int) -> bool:
+        return epoch < self.seen
+
+    def _advance(self, epoch: int, now: float, out: Output) -> None:
+        """A newer epoch exists: older rounds are over for this node."""
+        self.seen = epoch
+        self._done.clear()
+        self._pending.clear()
+
+    def _send(self, msg: Reliable, now: float, out: Output) -> None:
+        self._pending[key_of(msg)] = _Pending(msg, now + self.params.resend)
+        out.messages.append(msg)
+
+    def _pred(self, route: tuple[str, ...], me: str) -> str | None:
+        """The node before `me` on base + route (None if `me` is not on it)."""
+        if me not in route:
+            return None
+        i = route.index(me)
+        return route[i - 1] if i > 0 else self.params.base
+
+    def _seen_agent(self, now: float) -> tuple[AgentSeen, ...]:
+        s = kn.agent_seen(self.params, self.name, self.view, now)
+        return () if s is None or self.role != "antenna" else (s,)
+
+    # -- the walk (Section 3.2 step 2) and the probe -------------------------------------------
+    def _walk_step(self, epoch: int, members: tuple[str, ...], chain: tuple[str, ...],
+                   links: tuple[float, ...], agent: tuple[AgentSeen, ...], now: float,
+                   out: Output) -> None:
+        """I am the tail: hand the token to my closest un-chained member, or report back."""
+        nxt = kn.pick_next(self.params, self.rank, self.name, self.view, members, chain, now)
+        if nxt is not None:
+            self._send(Token(self.name, nxt[0], epoch, members, (*chain, nxt[0]),
+                             (*links, nxt[1]), agent), now, out)
+        elif chain:
+            to = self._pred(chain, self.name) or self.params.base
+            self._send(Report(self.name, to, epoch, "walk", chain, links, agent, True), now, out)
+        else:
+            self._walk_done(chain, links, agent, now, out)
+
+    def _on_token(self, msg: Token, now: float, out: Output) -> None:
+        if self.role == "antenna" and msg.chain and msg.chain[-1] == self.name:
+            self._walk_step(msg.epoch, msg.members, msg.chain, msg.links,
+                            msg.agent + self._seen_agent(now), now, out)
+
+    def _on_probe(self, msg: Probe, now: float, out: Output) -> None:
+        path, i = msg.path, len(msg.links) - 1
+        if self.role != "antenna" or not 0 <= i < len(path) or path[i] != self.name:
+            return
+        agent = msg.agent + self._seen_agent(now)
+        to = self._pred(path, self.name) or self.params.base
+        if i == len(path) - 1:
+            self._send(Report(self.name, to, msg.epoch, "probe", path, msg.links, agent, True),
+                       now, out)
+            return
+        nxt = path[i + 1]
+        d = kn.distance_to(self.params, self.view, nxt, now)
+        if kn.link_holds(self.params, self.name, nxt, d) and d is not None:
+            self._send(Probe(self.name, nxt, msg.epoch, path, (*msg.links, d), agent), now, out)
+        else:
+            self._send(Report(self.name, to, msg.epoch, "probe", path[:i + 1], msg.links,
+                              agent, False), now, out)
+
+    def _on_report(self, msg: Report, now: float, out: Output) -> None:
+        if self.role == "base":
+            self._report_at_base(msg, now, out)
+            return
+        to = self._pred(msg.route, self.name)
+        if to is not None:
+            self._send(Report(self.name, to, msg.epoch, msg.stage, msg.route, msg.links,
+                              msg.agent, msg.ok), now, out)
+
+    # -- commits -----------------------------------------------------------------------------
+    def _on_commit(self, msg: Commit, now: float, out: Output) -> None:
+        if not self._newer_commit(msg.epoch):
+            return  # a duplicate, or older than what this node follows: idempotent
+        if msg.epoch >= self.seen:
+            self._advance(msg.epoch, now, out)  # its round is over
+        self._adopt(Committed.of(msg), now, out)
+
+    def _newer_commit(self, epoch: int) -> bool:
+        return self.committed is None or epoch > self.committed.epoch
+
+    def _adopt(self, decision: Committed, now: float, out: Output) -> None:
+        """Follow `decision` from now on and flood it once (gossip repeats it later)."""
+        self.committed = decision
+        self._relayed.clear()  # Stretched reports are per chain
+        out.decision = decision
+        out.messages.append(decision.to_message(self.name))
+        self._gossip_due = now + self.params.gossip_period
+
+    # -- stretched links (a trigger only) ------------------------------------------------------
+    def _chain_pred(self) -> str | None:
+        """My base-side neighbour in the chain I follow (the agent: its antenna)."""
+        c = self.committed
+        if c is None:
+            return None
+        if self.role == "antenna":
+            return self._pred(c.order, self.name)
+        return c.agent_link if self.role == "agent" else None
+
+    def _watch_link(self, now: float, out: Output) -> None:
+        pred, c = self._chain_pred(), self.committed
+        if pred is None or c is None or now < self._report_due:
+            return
+        d = kn.distance_to(self.params, self.view, pred, now)
+        limit = min(self.params.r_max[self.name], self.params.r_max[pred])
+        if d is not None and d <= limit - self.params.stretch_margin:
+            return
+        self._nonce += 1
+        self._report_due = now + self.params.report_period
+        out.messages.append(Stretched(self.name, pred, c.epoch, self.name, pred,
+                                      math.inf if d is None else d,
+                                      d is None or d > limit, self._nonce))
+
+    def _on_stretched(self, msg: Stretched, now: float, out: Output) -> None:
+        if self.committed is None or msg.epoch != self.committed.epoch:
+            return  # about a chain this node does not follow (older, or not heard yet)
+        if self.role == "base":
+            self._trigger(f"{'broken' if msg.broken else 'stretched'} link {msg.pred}-"
+                          f"{msg.origin} ({msg.distance:.1f} m)", now, urgent=msg.broken)
+            return
+        if msg.nonce <= self._relayed.get(msg.origin, 0):
+            return
+        self._relayed[msg.origin] = msg.nonce
+        pred = self._chain_pred() if self.role == "antenna" else None
+        if pred is not None:
+            out.messages.append(Stretched(self.name, pred, msg.epoch, msg.origin, msg.pred,
+                                          msg.distance, msg.broken, msg.nonce))
+
+    # -- hooks the base implements --------------------------------------------------------------
+    def _tick_rounds(self, now: float, out: Output) -> None:
+        """Base: start, time out and retry rounds."""
+
+    def _walk_done(self, chain: tuple[str, ...], links: tuple[float, ...],
+                   agent: tuple[AgentSeen, ...], now: float, out: Output) -> None:
+        """Base: the walk ended at the base itself (no antenna in range)."""
+
+    def _report_at_base(self, msg: Report, now: float, out: Output) -> None:
+        """Base: a walk's or probe's result arrived."""
+
+    def _trigger(self, reason: str, now: float, urgent: bool = True) -> None:
+        """Base: something asks for a new round."""

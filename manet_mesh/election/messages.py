@@ -1,0 +1,204 @@
+"""Values of the chain election: inputs, messages, effects, decisions, parameters.
+
+Everything here is a small frozen dataclass of plain values (str, int, float, bool, None and
+tuples of those), so a wire codec can carry a message field by field and a log can store it.
+Every message names its sender `src` and its addressee `to` (None: every radio neighbour).
+The radio is a broadcast medium: a unicast message is heard by every node in the sender's
+range, and the protocol ignores it at every node but `to`.
+
+Units: positions and distances [m], times [sim s].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal, TypeAlias
+
+Role = Literal["base", "antenna", "agent"]
+Vec = tuple[float, float]  # [m]
+# (antenna, its distance to the agent's last heard position [m], heard within `fresh`)
+AgentSeen = tuple[str, float, bool]
+Stage = Literal["walk", "probe"]
+
+
+@dataclass(frozen=True, slots=True)
+class Heard:
+    """The latest position heard from a neighbour and the sim time it was sent at."""
+
+    pos: Vec  # [m]
+    t: float  # [s]
+
+
+# -- messages --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Token:
+    """Section 3.2 step 2: the walk's token, handed by the current tail to its choice `to`.
+
+    `chain` already ends with `to`; `links[j]` is the length of hop j (base -> chain[0] for
+    j = 0) as judged by the node that chose it; `agent` collects each visited antenna's
+    distance to the agent so the base can apply step 4 without anyone seeing everyone.
+    """
+
+    src: str
+    to: str
+    epoch: int
+    members: tuple[str, ...]  # antennas the round must chain (alive per the base)
+    chain: tuple[str, ...]
+    links: tuple[float, ...]  # [m]
+    agent: tuple[AgentSeen, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Probe:
+    """Walks the previous chain (minus lost members) to judge whether it still holds."""
+
+    src: str
+    to: str
+    epoch: int
+    path: tuple[str, ...]  # the previous chain being checked; `to` is on it
+    links: tuple[float, ...]  # [m] lengths of the hops checked so far
+    agent: tuple[AgentSeen, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Report:
+    """A walk's or probe's result, relayed hop by hop back along `route` to the base."""
+
+    src: str
+    to: str
+    epoch: int
+    stage: Stage
+    route: tuple[str, ...]  # antennas walked, base excluded; relayed back in reverse
+    links: tuple[float, ...]  # [m]
+    agent: tuple[AgentSeen, ...]
+    ok: bool  # probe: every hop held; walk: always True
+
+
+@dataclass(frozen=True, slots=True)
+class Ack:
+    """Receipt of one hop of a round (Token, Probe or Report); stops the sender's resends."""
+
+    src: str
+    to: str
+    epoch: int
+    key: str  # the acknowledged message's key (see protocol.key_of)
+
+
+@dataclass(frozen=True, slots=True)
+class Commit:
+    """The base's decision for `epoch`, flooded by every node that adopts it (idempotent)."""
+
+    src: str
+    to: None
+    epoch: int
+    order: tuple[str, ...]  # antennas from the base outward
+    agent_link: str | None
+    complete: bool  # the walk chained every member
+    kept: bool  # the previous chain was kept (the walk was incomplete, the probe held)
+    unchained: tuple[str, ...]  # members left out: they must rejoin
+    links: tuple[float, ...]  # [m] judged hop lengths, base -> order[0] first
+
+
+@dataclass(frozen=True, slots=True)
+class Stretched:
+    """A member's base-side link of the chain in force is near or beyond r_max.
+
+    Sent by `origin` to its predecessor and relayed toward the base along the chain of
+    `epoch`; only a trigger for a new round, never a decision.
+    """
+
+    src: str
+    to: str
+    epoch: int  # the committed epoch whose chain holds the link
+    origin: str
+    pred: str
+    distance: float  # [m]; inf when the predecessor is no longer heard
+    broken: bool
+    nonce: int  # per origin, increasing: relays forward each report once
+
+
+Message: TypeAlias = Token | Probe | Report | Ack | Commit | Stretched
+
+# -- outputs ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class PersistEpoch:
+    """Effect: store `epoch` durably, then call `ElectionNode.persisted(epoch, now)`."""
+
+    epoch: int
+
+
+@dataclass(frozen=True, slots=True)
+class Committed:
+    """A chain decision as a node adopts it (the content of a Commit)."""
+
+    epoch: int
+    order: tuple[str, ...]
+    agent_link: str | None
+    complete: bool
+    kept: bool = False
+    unchained: tuple[str, ...] = ()
+    links: tuple[float, ...] = ()  # [m]
+
+    def to_message(self, src: str) -> Commit:
+        return Commit(src, None, self.epoch, self.order, self.agent_link, self.complete,
+                      self.kept, self.unchained, self.links)
+
+    @staticmethod
+    def of(msg: Commit) -> Committed:
+        return Committed(msg.epoch, msg.order, msg.agent_link, msg.complete, msg.kept,
+                         msg.unchained, msg.links)
+
+    def same_chain(self, other: Committed | None) -> bool:
+        """Equal as a chain to follow (the epoch aside)."""
+        return other is not None and (self.order, self.agent_link, self.complete,
+                                      self.unchained) == (other.order, other.agent_link,
+                                                          other.complete, other.unchained)
+
+
+@dataclass(slots=True)
+class Output:
+    """What one input produced, to be handled by the caller in this order."""
+
+    messages: list[Message] = field(default_factory=list)
+    effects: list[PersistEpoch] = field(default_factory=list)
+    decision: Committed | None = None  # a newly adopted chain (at most one per input)
+    events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail) for the log
+
+    def extend(self, other: Output) -> None:
+        self.messages.extend(other.messages)
+        self.effects.extend(other.effects)
+        self.events.extend(other.events)
+        if other.decision is not None:
+            self.decision = other.decision
+
+
+@dataclass(frozen=True)
+class ElectionParams:
+    """The swarm's roster and the protocol's timing; the same at every node.
+
+    Choose `resend` above a hop's round trip (2 (T_c + jitter)) and `round_timeout` above a
+    whole round, about 3 (n + 1) hops; see docs/election.md.
+    """
+
+    base: str
+    antennas: tuple[str, ...]  # in the paper's index order: ties on distance go to the first
+    agent: str | None
+    r_max: Mapping[str, float]  # radio range per node [m]
+    margin: float = 0.0  # links chosen by a walk must be this much below r_max [m]
+    stretch_margin: float = 1.0  # a chain link beyond r_max - this is reported [m]
+    fresh: float = 1.0  # a neighbour heard longer ago than this is not in range [s]
+    period: float = 1.0  # the base starts a round at least this often [s]
+    min_gap: float = 0.2  # ... and at most this often, whatever triggers it [s]
+    round_timeout: float = 2.0  # a round not decided by then is abandoned [s]
+    resend: float = 0.1  # an unacknowledged hop is sent again after this [s]
+    max_resends: int = 15  # ... at most this many times [1]
+    report_period: float = 0.5  # a member reports a stretched link at most this often [s]
+    gossip_period: float = 1.0  # every node repeats its latest commit this often [s]
+
+    def rank(self, name: str) -> int:
+        return self.antennas.index(name) if name in self.antennas else len(self.antennas)

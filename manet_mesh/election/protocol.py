@@ -1,0 +1,232 @@
+"""The chain election: Section 3.2 run hop by hop with local knowledge only (sans-IO).
+
+One `ElectionNode` per node.  Inputs: `on_tick(now, own_pos, neighbours, alive)`,
+`on_message(msg, now)` and, at the base, `persisted(epoch, now)`.  Each returns an `Output`:
+messages to broadcast (each names its `to`, or None), effects (`PersistEpoch`), at most one
+newly adopted chain, and log events.  The caller must carry out effects before it hands the
+node anything else; nothing inside reads a clock or does I/O.
+
+A round of epoch e (docs/election.md has the sequence diagram):
+1. the base picks e = seen + 1, emits PersistEpoch(e) and sends nothing of e before
+   `persisted(e)`; the round's members are the antennas alive per liveliness;
+2. walk: the current tail (first the base) hands a Token to its closest un-chained member
+   inside its own disk, heard fresh (step 2); every antenna adds its distance to the agent;
+3. the last tail sends the walk back hop by hop as a Report; the base commits it if it
+   chained every member (step 3);
+4. else, if a previous chain exists, a Probe walks it (lost members dropped) and each node
+   judges its next link; the kept chain is committed if every link holds (the paper keeps
+   k(t_k-1)), else the partial walk (the kept chain is broken; un-chained members listed);
+5. the agent's link is the chained antenna closest to it (step 4); a decision equal to the
+   chain in force is not committed again (the epoch is spent, nothing changes);
+6. a Commit is flooded: every node adopting it broadcasts it once, and repeats its latest
+   every `gossip_period`.
+Rounds start every `period`, or sooner (not within `min_gap`) on a membership change, a
+stretched or broken link reported along the chain, or an abandoned round; a round not
+decided within `round_timeout` is abandoned and retried with a higher epoch.
+
+Invariants (checked after every event by manet_mesh.election.simnet.Checker):
+- I1 epochs: `seen` never decreases; round traffic of an epoch below `seen` is rejected.
+- I2 durable epochs: the base sends nothing of epoch e before the caller persisted e, and a
+  restarted base starts from the persisted epoch, so no epoch is ever used twice.
+- I3 one chain per epoch: only the base decides, at most once per epoch it started in this
+  incarnation; every other node only adopts what it is told.
+- I4 monotone commits: a node adopts a Commit iff its epoch exceeds the one it follows, so
+  its committed epoch never decreases and duplicates change nothing (idempotent).
+- I5 connected chains: every link of a committed chain was judged by the node at its base
+  end from a fresh entry: within r_max - margin for a walked link, within r_max of both
+  ends for a kept one; the base rechecks the reported lengths before committing.
+- I6 liveliness and timeouts only start rounds; they never decide what is committed (a
+  stalled peer that looks dead can only cost a round).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from manet_mesh.election import knowledge as kn
+from manet_mesh.election.core import NodeCore
+from manet_mesh.election.messages import (
+    AgentSeen,
+    Committed,
+    ElectionParams,
+    Output,
+    PersistEpoch,
+    Probe,
+    Report,
+    Role,
+)
+
+Phase = Literal["persist", "walk", "probe"]
+
+
+@dataclass(slots=True)
+class _Round:
+    epoch: int
+    start: float  # [s]
+    members: tuple[str, ...]
+    phase: Phase = "persist"
+    walk: tuple[tuple[str, ...], tuple[float, ...], tuple[AgentSeen, ...]] | None = None
+    path: tuple[str, ...] = ()  # the previous chain being probed
+
+
+class ElectionNode(NodeCore):
+    """A base, antenna or agent of the election; the base also runs the rounds."""
+
+    def __init__(self, name: str, role: Role, *, params: ElectionParams,
+                 persisted_epoch: int = 0) -> None:
+        super().__init__(name, role, params=params, persisted_epoch=persisted_epoch)
+        if role == "base" and name != params.base:
+            raise ValueError(f"the base is {params.base!r}, not {name!r}")
+        self.durable = persisted_epoch  # highest epoch the caller confirmed persisted
+        self.round: _Round | None = None
+        self._last_start = -math.inf  # [s]
+        self._reason: str | None = "first round"  # a pending urgent trigger
+        self._soft: str | None = None  # a pending trigger that may wait (a stretched link)
+        self._alive_members: frozenset[str] | None = None
+
+    @property
+    def chained(self) -> bool | None:
+        """Whether this node is on the chain it follows (None: no chain heard yet)."""
+        c = self.committed
+        if c is None:
+            return None
+        return self.role == "base" or self.name in c.order or self.name == self.params.agent
+
+    def persisted(self, epoch: int, now: float) -> Output:
+        """Base: the caller stored `epoch` durably; the round of that epoch may start."""
+        out = Output()
+        self.durable = max(self.durable, epoch)
+        r = self.round
+        if r is not None and r.epoch == epoch and r.phase == "persist":
+            r.phase = "walk"
+            self._walk_step(epoch, r.members, (), (), (), now, out)
+        return out
+
+    # -- when rounds start and end ---------------------------------------------------------
+    def _trigger(self, reason: str, now: float, urgent: bool = True) -> None:
+        """Ask for a round: soon (`min_gap`) if urgent, else not within `report_period`."""
+        if self.role != "base":
+            return
+        if urgent:
+            self._reason = self._reason or reason
+        else:
+            self._soft = self._soft or reason
+
+    def _tick_rounds(self, now: float, out: Output) -> None:
+        if self.role != "base":
+            return
+        alive = frozenset(a for a in self.params.antennas if a in self.view.alive)
+        known = self._alive_members
+        if known is not None and alive != known:
+            lost, joined = sorted(known - alive), sorted(alive - known)
+            why = ", ".join([*(f"lost {a}" for a in lost), *(f"joined {a}" for a in joined)])
+            if self.round is not None and set(lost) & set(self.round.members):
+                self._abort(f"member {why}", out)
+            self._trigger(why, now)
+        self._alive_members = alive
+        c = self.committed
+        if c is not None and c.order:
+            d = kn.distance_to(self.params, self.view, c.order[0], now)
+            limit = min(self.params.r_max[self.name], self.params.r_max[c.order[0]])
+            if d is None or d > limit:
+                self._trigger(f"broken link {self.name}-{c.order[0]}", now)
+            elif d > limit - self.params.stretch_margin:
+                self._trigger(f"stretched link {self.name}-{c.order[0]}", now, urgent=False)
+        r = self.round
+        if r is not None and now - r.start >= self.params.round_timeout - 1e-9:
+            self._abort(f"timeout in phase {r.phase}", out)
+            self._trigger("retry after timeout", now)
+        if self.round is not None:
+            return
+        since = now - self._last_start
+        if (since >= self.params.period - 1e-9
+                or (self._reason is not None and since >= self.params.min_gap - 1e-9)
+                or (self._soft is not None and since >= self.params.report_period - 1e-9)):
+            self._start(now, self._reason or self._soft or "period", out)
+
+    def _start(self, now: float, reason: str, out: Output) -> None:
+        epoch = self._next_epoch()
+        self._advance(epoch, now, out)
+        members = tuple(a for a in self.params.antennas if a in self.view.alive)
+        self.round = _Round(epoch, now, members)
+        self._last_start, self._reason, self._soft = now, None, None
+        out.effects.append(PersistEpoch(epoch))
+        out.events.append(("round_started", f"epoch {epoch}: {reason}"))
+
+    def _next_epoch(self) -> int:
+        return self.seen + 1
+
+    def _abort(self, reason: str, out: Output) -> None:
+        if self.round is not None:
+            out.events.append(("round_aborted", f"epoch {self.round.epoch}: {reason}"))
+            self.round = None
+            self._pending.clear()
+
+    def _advance(self, epoch: int, now: float, out: Output) -> None:
+        if self.round is not None and self.round.epoch < epoch:
+            self._abort(f"epoch {epoch} seen", out)
+        super()._advance(epoch, now, out)
+
+    # -- decisions ---------------------------------------------------------------------------
+    def _report_at_base(self, msg: Report, now: float, out: Output) -> None:
+        r = self.round
+        if r is None or msg.epoch != r.epoch or msg.stage != r.phase:
+            return  # a round this incarnation did not start, or a phase already decided
+        if msg.stage == "walk":
+            self._walk_done(msg.route, msg.links, msg.agent, now, out)
+        elif not msg.ok or not kn.kept_links_ok(self.params, msg.route, msg.links):
+            self._decide_walk(r, "previous chain broken: partial chain", now, out)
+        elif msg.route != r.path:
+            self._abort("probe report of another path", out)
+        else:
+            prev = self.committed.agent_link if self.committed is not None else None
+            link = kn.choose_agent_link(msg.agent, r.path, prev, self.rank)
+            self._commit(r, r.path, link, msg.links, False, True, "kept previous", out, now)
+
+    def _walk_done(self, chain: tuple[str, ...], links: tuple[float, ...],
+                   agent: tuple[AgentSeen, ...], now: float, out: Output) -> None:
+        r = self.round
+        if self.role != "base" or r is None or r.phase != "walk":
+            return
+        if not kn.walk_links_ok(self.params, chain, links) or not set(chain) <= set(r.members):
+            self._abort("walk report with a link beyond range", out)
+            return
+        r.walk = (chain, links, agent)
+        if set(chain) == set(r.members):
+            self._decide_walk(r, "greedy chain of every antenna", now, out)
+            return
+        prev = self.committed.order if self.committed is not None else ()
+        path = tuple(a for a in prev if a in r.members)  # lost antennas leave the chain
+        if not path:
+            self._decide_walk(r, "no previous chain: partial chain", now, out)
+            return
+        d = kn.distance_to(self.params, self.view, path[0], now)
+        if not kn.link_holds(self.params, self.name, path[0], d) or d is None:
+            self._decide_walk(r, "previous chain broken: partial chain", now, out)
+            return
+        r.phase, r.path = "probe", path
+        self._send(Probe(self.name, path[0], r.epoch, path, (d,), ()), now, out)
+
+    def _decide_walk(self, r: _Round, reason: str, now: float, out: Output) -> None:
+        assert r.walk is not None
+        chain, links, agent = r.walk
+        prev = self.committed.agent_link if self.committed is not None else None
+        link = kn.choose_agent_link(agent, chain, prev, self.rank)
+        complete = set(chain) == set(r.members)
+        self._commit(r, chain, link, links, complete, False, reason, out, now)
+
+    def _commit(self, r: _Round, order: tuple[str, ...], link: str | None,
+                links: tuple[float, ...], complete: bool, kept: bool, reason: str,
+                out: Output, now: float) -> None:
+        unchained = tuple(m for m in r.members if m not in order)
+        decision = Committed(r.epoch, order, link, complete, kept, unchained, links)
+        self.round = None
+        self._pending.clear()
+        if decision.same_chain(self.committed):
+            out.events.append(("round_unchanged", f"epoch {r.epoch}: {reason}"))
+            return
+        if self._newer_commit(r.epoch):
+            out.events.append(("chain_committed", f"epoch {r.epoch}: {reason}"))
+            self._adopt(decision, now, out)
