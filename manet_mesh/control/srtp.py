@@ -124,42 +124,44 @@ class Solution:
 
 def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     """CLIK step (eq. 4) over prioritised task levels with set-based activation."""
-    targets: dict[int, float] = {}  # id(task) -> sigma_d of an active band task [m]
-    band = [t for level in levels for t in level if isinstance(t, DistanceTask)]
-    values = {id(t): t.value(p) for t in band}
+    # Everything that depends only on p is computed once: Jacobians, values, the rows of
+    # always-on tasks, and each band task's rows for whichever bound it may be held at.
+    fixed: list[list[Row]] = []  # per level: rows of the non-band tasks
+    band: list[tuple[int, DistanceTask, float, float, float, float]] = []  # level, task, ...
+    for li, level in enumerate(levels):
+        rows: list[Row] = []
+        for task in level:
+            if isinstance(task, DistanceTask):
+                jx, jy = task.jacobian(p)
+                band.append((li, task, task.value(p), jx, jy, task.relative_rate(p)))
+            else:
+                rows.extend(task.rows(p))
+        fixed.append(rows)
+    active: dict[int, Row] = {}  # index into band -> its row at the held bound
 
-    def rows_by_level() -> list[list[Row]]:
-        out: list[list[Row]] = []
-        for level in levels:
-            rows: list[Row] = []
-            for task in level:
-                if not isinstance(task, DistanceTask):
-                    rows.extend(task.rows(p))
-                elif id(task) in targets:
-                    rows.extend(task.rows(p, targets[id(task)]))
-            out.append(rows)
-        return out
+    def compose_active() -> Vec:
+        if not active:
+            return compose(fixed)
+        per_level = [list(rows) for rows in fixed]
+        for bi in sorted(active):
+            per_level[band[bi][0]].append(active[bi])
+        return compose(per_level)
 
-    v = compose(rows_by_level())
+    v = compose_active()
     for _ in range(len(band)):
         newly = False
-        for task in band:  # highest priority first
-            if id(task) in targets:
+        for bi, (_, task, sigma, jx, jy, rel) in enumerate(band):  # highest priority first
+            if bi in active:
                 continue
-            jx, jy = task.jacobian(p)
-            dsigma = jx * v[0] + jy * v[1] + task.relative_rate(p)
-            bound = task.needed_bound(values[id(task)], dsigma)
+            bound = task.needed_bound(sigma, jx * v[0] + jy * v[1] + rel)
             if bound is not None:
-                targets[id(task)] = bound
+                active[bi] = Row(jx, jy, task.gain * (bound - sigma) - rel)
                 newly = True
                 break
         if not newly:
             break
-        v = compose(rows_by_level())
-    active = tuple(
-        t.name
-        for level in levels
-        for t in level
-        if not isinstance(t, DistanceTask) or id(t) in targets
-    )
-    return Solution(saturate(v, v_max), v, active)
+        v = compose_active()
+    names = {id(band[bi][1]) for bi in active}
+    out = tuple(t.name for level in levels for t in level
+                if not isinstance(t, DistanceTask) or id(t) in names)
+    return Solution(saturate(v, v_max), v, out)
