@@ -16,6 +16,9 @@ from manet_mesh.initial import InitialisationError, initial_positions
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 
 EXIT_BAD_INPUT = 2
+LAUNCH_DEFAULTS: dict[str, Any] = {"clock": "lockstep", "speed": 1.0, "tc": 0.0, "jitter": 0.0,
+                                   "jitter_kind": "uniform", "loss": 0.0, "los": False,
+                                   "duration": None, "seed": None}
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -57,6 +60,12 @@ def _launch(args: argparse.Namespace) -> int:
     from manet_mesh.runlog.merge import merge_run
     from manet_mesh.runner import default_out_dir, post_process
 
+    if args.config:
+        from manet_mesh.launchconfig import load_launch_config
+
+        for key, value in load_launch_config(args.config).items():
+            if getattr(args, key) == LAUNCH_DEFAULTS[key]:  # the command line wins
+                setattr(args, key, value)
     sc = load_scenario(args.scenario)
     if args.seed is not None:
         sc = sc.with_seed(args.seed)
@@ -140,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
     p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
     p.add_argument("--duration", type=float, help="override the scenario duration [s]")
+    p.add_argument("--config", help="launch config: a name in deploy/ or a TOML path")
     p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_launch)
@@ -161,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except ScenarioError as exc:
-        print(f"manet-mesh: bad scenario: {exc}", file=sys.stderr)
+        print(f"manet-mesh: bad input: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except InitialisationError as exc:
         print(f"manet-mesh: {exc}", file=sys.stderr)
