@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from manet_mesh.initial import InitialisationError, initial_positions
+from manet_mesh.runoptions import add_run_options
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 
 EXIT_BAD_INPUT = 2
@@ -139,16 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_sim)
     p = sub.add_parser("launch", help="the swarm as separate processes over Zenoh")
     p.add_argument("scenario", help=scen_help)
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--speed", type=float, default=1.0, help="realtime: sim s per wall s")
-    p.add_argument("--tc", type=float, default=0.0, help="link latency T_c [s]")
-    p.add_argument("--jitter", type=float, default=0.0, help="link jitter [s]")
-    p.add_argument("--jitter-kind", choices=("constant", "uniform", "normal"),
-                   default="uniform")
-    p.add_argument("--loss", type=float, default=0.0, help="per-message drop probability")
-    p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
+    add_run_options(p)
     p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
-    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
     p.add_argument("--config", help="launch config: a name in deploy/ or a TOML path")
     p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")

@@ -6,11 +6,10 @@ Validated like scenarios: an unknown or mistyped key is an error naming the file
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
-from manet_mesh.scenario import ScenarioError
+from manet_mesh.scenario import ScenarioError, read_toml
 
 DEPLOY_DIR = Path(__file__).resolve().parent.parent / "deploy"
 FIELDS: dict[str, tuple[type, ...]] = {
@@ -26,13 +25,7 @@ def load_launch_config(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if not path.exists() and not path.suffix:
         path = DEPLOY_DIR / f"{name_or_path}.toml"
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ScenarioError(str(path), "<file>", "launch config not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "<file>", f"not valid TOML: {exc}") from None
+    data = read_toml(path)
     launch = data.get("launch")
     if not isinstance(launch, dict) or set(data) - {"launch", "description"}:
         raise ScenarioError(str(path), "launch", "expected a [launch] table (and an optional "

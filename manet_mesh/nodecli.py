@@ -9,6 +9,7 @@ from pathlib import Path
 
 from manet_mesh.network.link import LinkParams
 from manet_mesh.noderun import NodeConfig
+from manet_mesh.runoptions import add_run_options
 from manet_mesh.scenario import load_scenario
 
 
@@ -22,16 +23,8 @@ def parser(role: str) -> argparse.ArgumentParser:
     p.add_argument("--run-dir", required=True, type=Path, help="output directory of the run")
     p.add_argument("--listen", default="tcp/127.0.0.1:0", help="own Zenoh endpoint")
     p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to join")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--speed", type=float, default=1.0, help="realtime: sim s per wall s")
+    add_run_options(p)
     p.add_argument("--t0", type=float, default=0.0, help="realtime: wall time of sim t=0")
-    p.add_argument("--tc", type=float, default=0.0, help="link latency T_c [s]")
-    p.add_argument("--jitter", type=float, default=0.0, help="link jitter [s]")
-    p.add_argument("--jitter-kind", choices=("constant", "uniform", "normal"),
-                   default="uniform")
-    p.add_argument("--loss", type=float, default=0.0, help="drop probability")
-    p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
-    p.add_argument("--duration", type=float, help="override the scenario duration [s]")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="wait this long for every node to come alive [wall s]")

@@ -335,11 +335,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not path.exists():
             raise ScenarioError(str(name_or_path), "<file>",
                                 f"no such scenario; built-in ones: {', '.join(builtin_names())}")
+    return parse_scenario(read_toml(path), str(path))
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file's document; a missing or unparsable file is a ScenarioError naming it."""
     try:
         with path.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ScenarioError(str(path), "<file>", "file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "<file>", f"not valid TOML: {exc}") from None
-    return parse_scenario(data, str(path))

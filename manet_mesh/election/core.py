@@ -214,12 +214,13 @@ class NodeCore:
         return self.committed is None or epoch > self.committed.epoch
 
     def _adopt(self, decision: Committed, now: float, out: Output) -> None:
-        """Follow `decision` from now on and flood it once (gossip repeats it later)."""
+        """Follow `decision` from now on and flood it: at once, again after `resend` (a lost
+        flood hop then costs a resend, not a gossip period), then every `gossip_period`."""
         self.committed = decision
         self._relayed.clear()  # Stretched reports are per chain
         out.decision = decision
         out.messages.append(decision.to_message(self.name))
-        self._gossip_due = now + self.params.gossip_period
+        self._gossip_due = now + self.params.resend
 
     # -- stretched links (a trigger only) ------------------------------------------------------
     def _chain_pred(self) -> str | None:

@@ -149,6 +149,7 @@ class SimNet:
         self.inflight: list[tuple[str, Message]] = []
         self.writes: list[tuple[str, int, int]] = []  # manual: (name, incarnation, epoch)
         self.decisions: list[tuple[float, str, Committed]] = []
+        self.log: list[tuple[float, str, str, str]] = []  # (t, node, kind, detail)
         self.sent = 0
         self._push(0.0, _TICK, None)
         for t, name, back in self.faults.crashes:
@@ -242,6 +243,7 @@ class SimNet:
         self.checker.after(name, self.inc[name], node, out, lambda: self.positions(self.now))
         if out.decision is not None:
             self.decisions.append((self.now, name, out.decision))
+        self.log.extend((self.now, name, kind, detail) for kind, detail in out.events)
         for eff in out.effects:
             if self.manual:
                 self.writes.append((name, self.inc[name], eff.epoch))
