@@ -52,3 +52,27 @@ def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int
     pids = json.loads((out / "pids.json").read_text())
     assert len(pids) == 9
     assert not [name for name, pid in pids.items() if _alive(pid)]
+
+
+def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
+    """Issue acceptance run: real time at 4x, T_c = 50 ms; the log's guarantees all hold."""
+    from manet_mesh.analysis.check import check_run
+    from manet_mesh.network.link import LinkParams
+
+    status, la = run_launch(load_scenario("two-walls"), tmp_path,
+                            LaunchOptions(clock="realtime", speed=4.0,
+                                          link=LinkParams(tc=0.05), progress=False))
+    assert status == 0
+    merge_run(tmp_path, extra_events=la.events)
+    report = check_run(tmp_path)
+    assert report.ok, report.format()
+    assert report.get("goals reached in order").passed
+    pids = json.loads((tmp_path / "pids.json").read_text())
+    assert not [name for name, pid in pids.items() if _alive(pid)]
+    delays = []
+    from manet_mesh.runlog.nodelog import read_node_log
+
+    for rx in read_node_log(tmp_path / "nodes" / "agent.mcap", ["rx"]).leaf("rx"):
+        if rx["delivered"]:
+            delays.append(rx["delay"])
+    assert delays and min(delays) == pytest.approx(0.05)  # the modelled T_c was applied
