@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,13 +13,13 @@ import pytest
 from manet_mesh.election import knowledge as kn
 from manet_mesh.election.messages import (
     Ack,
-    Commit,
     Committed,
     ElectionParams,
     Heard,
     Message,
     Output,
     PersistEpoch,
+    Role,
     Token,
     Vec,
 )
@@ -30,10 +31,11 @@ from manet_mesh.supervisor import Supervisor
 R = 24.0
 
 
-def params(n: int, **kw: float) -> ElectionParams:
+def params(n: int, **kw: Any) -> ElectionParams:
     ants = tuple(f"antenna-{i}" for i in range(1, n + 1))
-    return ElectionParams(base="base", antennas=ants, agent="agent",
-                          r_max={m: R for m in ("base", *ants, "agent")}, **kw)  # type: ignore[arg-type]
+    p = ElectionParams(base="base", antennas=ants, agent="agent",
+                       r_max={m: R for m in ("base", *ants, "agent")})
+    return dataclasses.replace(p, **kw)
 
 
 def line(n: int, step: float = 18.0) -> dict[str, Vec]:
@@ -97,10 +99,10 @@ def test_commits_are_idempotent_and_never_go_back() -> None:
     assert a2.on_message(c3.to_message("base"), 0.1) == Output()
     c2 = dataclasses.replace(c3, epoch=2, order=("antenna-2",))
     assert a2.on_message(c2.to_message("base"), 0.2) == Output()
-    assert a2.committed == c3 and a2.chained
+    assert a2.committed == c3 and a2.chained and a2.status(0.2) == "cut off"  # hears nobody
     c4 = dataclasses.replace(c3, epoch=4, order=("antenna-1",), unchained=("antenna-2",))
     assert a2.on_message(c4.to_message("base"), 0.3).decision == c4
-    assert a2.chained is False  # the controller makes it rejoin
+    assert a2.chained is False and a2.status(0.3) == "unchained"  # the controller: rejoin
 
 
 def test_resends_until_acknowledged_and_bounded() -> None:
@@ -158,19 +160,21 @@ def test_a_lost_middle_antenna_starts_a_round_that_drops_it() -> None:
 
 
 def test_incomplete_round_keeps_a_connected_previous_chain() -> None:
-    pos = line(3)
-    pos["antenna-4"] = (200.0, 0.0)  # alive but out of everyone's range
+    pos: dict[str, Vec] = {"base": (0.0, 0.0), "antenna-1": (18.0, 0.0),
+                           "antenna-2": (34.0, 0.0), "antenna-3": (34.0, 12.0),
+                           "antenna-4": (200.0, 0.0),  # alive but out of everyone's range
+                           "agent": (40.0, 3.0)}
     net = net_for(pos, 4)
     net.run(0.5)
     d = base_of(net).committed
     assert d is not None and not d.complete and d.order == ("antenna-1", "antenna-2",
                                                             "antenna-3")
-    assert d.unchained == ("antenna-4",)
-    net.start["antenna-3"], net.start["antenna-2"] = pos["antenna-2"], pos["antenna-3"]
-    net.run(2.5)  # greedy now prefers 1, 3, 2, but the walk is incomplete: the old chain holds
+    assert d.unchained == ("antenna-4",) and d.agent_link == "antenna-2"
+    net.start["antenna-3"], net.start["agent"] = (30.0, 6.0), (31.0, 9.0)
+    net.run(2.5)  # the walk now goes 1, 3, 2 but is incomplete: the old chain holds
     d2 = base_of(net).committed
-    assert d2 is not None and d2.order == d.order and d2.agent_link == "antenna-2"
-    assert d2.kept
+    assert d2 is not None and d2.order == d.order and d2.kept and d2.epoch > d.epoch
+    assert d2.agent_link == "antenna-3"  # step 4 on the kept chain
 
 
 def test_incomplete_round_replaces_a_broken_previous_chain_and_says_who_is_out() -> None:
@@ -186,37 +190,42 @@ def test_incomplete_round_replaces_a_broken_previous_chain_and_says_who_is_out()
     assert d.unchained == ("antenna-4",) and not d.complete and not d.kept
     a4 = net.nodes["antenna-4"]
     assert a4 is not None and a4.committed is not None and a4.committed.epoch < d.epoch
+    assert a4.status(net.now) == "cut off"  # the flood cannot reach it: it rejoins anyway
+    a3 = net.nodes["antenna-3"]
+    assert a3 is not None and a3.status(net.now) == "chained"
 
 
 def test_a_stretched_link_is_reported_and_starts_a_round() -> None:
-    pos = line(3)
-    net = net_for(pos, 3, period=100.0, stretch_margin=3.0)
+    net = net_for(line(3), 3, period=100.0, stretch_margin=3.0)
     net.run(0.5)
-    events: list[tuple[str, str]] = []
-    base = base_of(net)
-    orig = base.on_message
+    assert base_of(net).seen == 1
+    net.start["antenna-3"] = (58.0, 0.0)  # 22 m from antenna-2: beyond 24 - 3
+    net.run(1.5)
+    started = [d for t, n, k, d in net.log if k == "round_started"]
+    assert any("stretched link antenna-2-antenna-3" in d for d in started), started
+    assert base_of(net).seen >= 2  # a round ran although the period is 100 s
 
-    def spy(msg: Message, now: float) -> Output:
-        out = orig(msg, now)
-        events.extend(out.events)
-        return out
 
-    base.on_message = spy  # type: ignore[method-assign]
-    net.start["antenna-3"] = (54.0 + 4.0, 0.0)  # 22 m from antenna-2: beyond 24 - 3
-    net.run(2.0)
-    started = [e for t, n, c in net.decisions if n == "base" for e in [c.epoch]]
-    assert base.seen > 1 and started  # a round ran although the period is 100 s
-    assert base.committed is not None and base.committed.order[-1] == "antenna-3"
+class Stalled(ElectionNode):
+    """Answers nothing before t = 1 s (its poses are still heard: it looks alive)."""
+
+    def on_message(self, msg: Message, now: float) -> Output:
+        return Output() if now < 1.0 else super().on_message(msg, now)
 
 
 def test_a_lost_token_times_out_and_the_round_is_retried_with_a_higher_epoch() -> None:
-    pos = line(3)
-    cut = frozenset({frozenset({"antenna-1", "antenna-2"})})
-    net = SimNet(params(3, round_timeout=0.6, max_resends=2), pos, seed=0, tick=0.05,
-                 faults=Faults(delay=0.005, cuts=((0.0, 1.0, cut),)))
+    def make(name: str, role: Role, p: ElectionParams, epoch: int) -> ElectionNode:
+        cls = Stalled if name == "antenna-2" else ElectionNode
+        return cls(name, role, params=p, persisted_epoch=epoch)
+
+    net = SimNet(params(3, round_timeout=0.6, max_resends=2), line(3), seed=0, tick=0.05,
+                 faults=Faults(delay=0.005), factory=make)
     net.run(3.0)
+    aborted = [(t, d) for t, n, k, d in net.log if k == "round_aborted"]
+    assert aborted and "timeout" in aborted[0][1] and aborted[0][0] == pytest.approx(0.6)
     d = base_of(net).committed
     assert d is not None and d.complete and d.epoch >= 2
+    assert all(c.epoch >= 2 for _, _, c in net.decisions)  # nothing of the lost round
 
 
 # -- Section 3.2 when nothing is lost --------------------------------------------------------
@@ -227,10 +236,10 @@ def _geometry(rng: random.Random, n: int) -> dict[str, Vec]:
     here, heading = (0.0, 0.0), rng.uniform(0, 2 * math.pi)
     spots = []
     for _ in range(n):
-        if rng.random() < 0.3:
+        if rng.random() < 0.1:
             here = (rng.uniform(-60, 60), rng.uniform(-60, 60))
         else:
-            step, ang = rng.uniform(5.0, 26.0), heading + rng.uniform(-1.2, 1.2)
+            step, ang = rng.uniform(5.0, 23.0), heading + rng.uniform(-1.2, 1.2)
             here = (here[0] + step * math.cos(ang), here[1] + step * math.sin(ang))
         spots.append(here)
     rng.shuffle(spots)
@@ -260,13 +269,13 @@ def test_no_loss_static_rounds_equal_the_supervisor(chunk: int) -> None:
         n = rng.randint(2, 9)
         pos = _geometry(rng, n)
         p = params(n, period=1.0, fresh=0.3)
-        net = SimNet(p, pos, seed=seed, tick=0.1)
+        net = SimNet(p, pos, seed=seed, tick=0.1, detect=0.01)
         sup = Supervisor(np.full(n + 2, R))
         for k in range(4):
             if k:
                 for a in rng.sample(p.antennas, rng.randint(1, n)):
                     x, y = net.start[a]
-                    net.start[a] = (x + rng.uniform(-15, 15), y + rng.uniform(-15, 15))
+                    net.start[a] = (x + rng.uniform(-10, 10), y + rng.uniform(-10, 10))
                 if rng.random() < 0.3 and sum(v is not None for v in net.nodes.values()) > 3:
                     net.crash(rng.choice([a for a in p.antennas if net.nodes[a] is not None]))
                 for t in net.tables.values():
@@ -297,4 +306,4 @@ def test_no_loss_static_rounds_equal_the_supervisor(chunk: int) -> None:
                 assert got.agent_link in (None, prev.agent_link if prev else None)
             assert net.agreed(net.reachable(net.now)) == got
             checked += 1
-    assert checked == 400 and complete > 100
+    assert checked == 400 and 100 < complete < 350, complete

@@ -19,9 +19,15 @@ import random
 from dataclasses import dataclass
 
 import pytest
-from hypothesis import settings
+from hypothesis import Phase, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from hypothesis.stateful import (
+    RuleBasedStateMachine,
+    initialize,
+    invariant,
+    rule,
+    run_state_machine_as_test,
+)
 
 from manet_mesh.election.messages import Committed, ElectionParams, Output, Role, Vec
 from manet_mesh.election.protocol import ElectionNode
@@ -221,7 +227,7 @@ def bug(cls: type[ElectionNode]) -> Factory:
 
 
 @pytest.mark.parametrize(("cls", "rule"), [
-    (AcceptsStaleCommit, "I4"), (ReusesEpoch, "I3"), (ForgetsPersistedEpoch, "I"),
+    (AcceptsStaleCommit, "I4"), (ReusesEpoch, "I3"), (ForgetsPersistedEpoch, "I3"),
     (SendsBeforePersisted, "I2"), (IgnoresRange, "I5")])
 def test_harness_catches_a_planted_bug(cls: type[ElectionNode], rule: str) -> None:
     for seed in range(3000):
@@ -240,6 +246,7 @@ class ElectionMachine(RuleBasedStateMachine):
     """The adversary picks every delivery; time only moves when it ticks."""
 
     net: SimNet
+    factory: Factory = staticmethod(default_factory)
 
     @initialize(n=st.integers(2, 5), seed=st.integers(0, 2**16), margin=st.sampled_from(
         (0.0, 2.0)))
@@ -254,7 +261,8 @@ class ElectionMachine(RuleBasedStateMachine):
         params = ElectionParams(base="base", antennas=ants, agent="agent",
                                 r_max={m: 24.0 for m in names}, margin=margin, fresh=0.6,
                                 round_timeout=1.5, gossip_period=0.5)
-        self.net = SimNet(params, pos, seed=seed, manual=True)
+        self.net = SimNet(params, pos, seed=seed, manual=True, factory=self.factory)
+        self.net.checker.slack = math.inf  # `move` teleports: only judged lengths can be checked
         self.t = 0.0
         self.net.tick_all(0.0)
 
@@ -270,6 +278,20 @@ class ElectionMachine(RuleBasedStateMachine):
         if fl:
             dst, msg = fl[i % len(fl)] if keep else fl.pop(i % len(fl))
             self.net.deliver(dst, msg)  # keep: a duplicate stays in flight
+
+    @rule(upto=st.integers(1, 200))
+    def deliver_in_order(self, upto: int) -> None:
+        """Progress: the oldest messages, in order (replies join the end of the queue)."""
+        for _ in range(min(upto, len(self.net.inflight))):
+            self.net.deliver(*self.net.inflight.pop(0))
+        if self.net.writes:
+            self.net.persist(*self.net.writes.pop(0))
+
+    @rule(upto=st.integers(1, 50))
+    def deliver_newest_first(self, upto: int) -> None:
+        """Reordering at its worst: the latest messages overtake everything in flight."""
+        for _ in range(min(upto, len(self.net.inflight))):
+            self.net.deliver(*self.net.inflight.pop())
 
     @rule(i=st.integers(0, 10_000))
     def drop(self, i: int) -> None:
@@ -322,6 +344,17 @@ class ElectionMachine(RuleBasedStateMachine):
 
 
 TestElectionMachine = ElectionMachine.TestCase
-TestElectionMachine.settings = settings(max_examples=150, stateful_step_count=60,
+TestElectionMachine.settings = settings(max_examples=300, stateful_step_count=60,
                                         deadline=None)
+
+
+class StaleCommitMachine(ElectionMachine):
+    factory = staticmethod(bug(AcceptsStaleCommit))
+
+
+def test_the_state_machine_catches_a_planted_bug_too() -> None:
+    with pytest.raises(InvariantError, match="I4"):
+        run_state_machine_as_test(StaleCommitMachine, settings=settings(
+            max_examples=300, stateful_step_count=60, deadline=None, database=None,
+            phases=[Phase.generate], derandomize=True))
 

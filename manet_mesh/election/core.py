@@ -63,7 +63,7 @@ class NodeCore:
         self.seen = persisted_epoch  # highest epoch seen; never decreases
         self.committed: Committed | None = None  # its epoch never decreases
         self.view = kn.View()
-        self._done: dict[str, Ack] = {}  # hop keys handled in epoch `seen` -> the Ack sent
+        self._done: set[str] = set()  # hop keys handled in epoch `seen`
         self._pending: dict[str, _Pending] = {}  # unacknowledged hops of epoch `seen`
         self._gossip_due = math.inf  # [s]
         self._report_due = -math.inf  # [s]
@@ -73,7 +73,12 @@ class NodeCore:
     # -- inputs ------------------------------------------------------------------------------
     def on_tick(self, now: float, own_pos: Vec, neighbours: Mapping[str, Heard],
                 alive: frozenset[str]) -> Output:
-        """Periodic input: fresh knowledge and the timers (resends, gossip, rounds)."""
+        """Periodic input: fresh knowledge and the timers (resends, gossip, rounds).
+
+        `neighbours`: the latest position heard from each node and its send time; `alive`:
+        the names liveliness reports alive.  At the base, the antennas in `alive` are the
+        next round's members ("complete" means all of them), so pass every live name.
+        """
         self.view = kn.View(now, own_pos, neighbours, alive)
         out = Output()
         for key, p in list(self._pending.items()):
@@ -113,7 +118,7 @@ class NodeCore:
             out.messages.append(ack)
             if key in self._done:
                 return out  # a duplicate: acknowledged again, handled once
-            self._done[key] = ack
+            self._done.add(key)
             if isinstance(msg, Token):
                 self._on_token(msg, now, out)
             elif isinstance(msg, Probe):

@@ -85,6 +85,7 @@ class ElectionNode(NodeCore):
         self._reason: str | None = "first round"  # a pending urgent trigger
         self._soft: str | None = None  # a pending trigger that may wait (a stretched link)
         self._alive_members: frozenset[str] | None = None
+        self._first_tick: float | None = None  # [s]
 
     @property
     def chained(self) -> bool | None:
@@ -93,6 +94,23 @@ class ElectionNode(NodeCore):
         if c is None:
             return None
         return self.role == "base" or self.name in c.order or self.name == self.params.agent
+
+    def status(self, now: float) -> Literal["none", "chained", "unchained", "cut off"]:
+        """What the controller should do: follow the chain, or rejoin it.
+
+        "cut off": on the chain, but the base-side neighbour (the agent: its antenna) has not
+        been heard within `fresh`; a flood that cannot reach a node cannot tell it it was left
+        out, so it rejoins on its own, like an un-chained antenna, until a commit arrives.
+        """
+        c = self.committed
+        if c is None:
+            return "none"
+        if self.role == "antenna" and self.name not in c.order:
+            return "unchained"
+        pred = self._chain_pred()
+        if pred is not None and kn.distance_to(self.params, self.view, pred, now) is None:
+            return "cut off"
+        return "chained"
 
     def persisted(self, epoch: int, now: float) -> Output:
         """Base: the caller stored `epoch` durably; the round of that epoch may start."""
@@ -140,6 +158,10 @@ class ElectionNode(NodeCore):
             self._trigger("retry after timeout", now)
         if self.round is not None:
             return
+        if self._first_tick is None:
+            self._first_tick = now
+        if not self.view.table and now - self._first_tick < self.params.fresh:
+            return  # start-up: give the neighbours' first poses a chance to arrive
         since = now - self._last_start
         if (since >= self.params.period - 1e-9
                 or (self._reason is not None and since >= self.params.min_gap - 1e-9)
