@@ -43,7 +43,10 @@ class Supervisor:
         prev = self.view.order if self.view is not None else None
         if members is not None and prev is not None and not set(prev) <= set(members):
             prev = tuple(i for i in prev if i in members)  # a lost antenna leaves the chain
-        decision = virtual_chain(positions, self.r_max - self.margin, prev, members)
+        # The margin guards a change of chain; the first chain is the one the start formed
+        # (initial_positions checks it with r_max, as Section 3.1 assumes).
+        margin = self.margin if self.view is not None else 0.0
+        decision = virtual_chain(positions, self.r_max - margin, prev, members)
         order, link = decision.order, decision.agent_link
         reason = "greedy chain of every antenna" if decision.complete else "kept previous"
         if not decision.complete and not chain_is_connected(positions, self.r_max, order):

@@ -76,11 +76,14 @@ def plot_snapshots(run: RunData, out_png: Path, panels: int = 6) -> None:
     if run.pos.shape[0] == 0:
         raise ValueError(f"plot_snapshots: run {run.path} has no state samples")
     plt = _pyplot()
-    cols = min(3, panels)
-    rows = math.ceil(panels / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
-    picks = np.unique(np.linspace(0, run.pos.shape[0] - 1, panels).round().astype(int))
     x0, x1, y0, y1 = _limits(run)
+    tall = (y1 - y0) / max(x1 - x0, 1e-9)  # scene aspect: a tall scene reads best in one row
+    cols = panels if tall > 1.8 else min(3, panels)
+    rows = math.ceil(panels / cols)
+    panel_w = 4.0 if tall <= 1.8 else max(1.6, 6.0 / tall)  # [in]
+    fig, axes = plt.subplots(rows, cols, figsize=(panel_w * cols + 0.6, 4.2 * rows + 0.4),
+                             squeeze=False)
+    picks = np.unique(np.linspace(0, run.pos.shape[0] - 1, panels).round().astype(int))
     segs = walls(run)
     goals = np.array([g["pos"] for g in run.scenario["agent"]["goals"]], dtype=np.float64)
     ant = antenna_columns(run)
