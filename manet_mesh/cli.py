@@ -19,7 +19,7 @@ from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 EXIT_BAD_INPUT = 2
 LAUNCH_DEFAULTS: dict[str, Any] = {"clock": "lockstep", "speed": 1.0, "tc": 0.0, "jitter": 0.0,
                                    "jitter_kind": "uniform", "loss": 0.0, "los": False,
-                                   "duration": None, "seed": None}
+                                   "duration": None, "seed": None, "chain": "supervisor"}
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -82,7 +82,12 @@ def _launch(args: argparse.Namespace) -> int:
               f"T = {sc.T:g} s (the paper requires T > T_c)", file=sys.stderr)
     initial_positions(sc)  # refuse an impossible start before any process starts
     out = Path(args.out) if args.out else default_out_dir(sc)
-    opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration)
+    if args.chain == "election" and args.clock != "realtime":
+        print("manet-mesh launch: --chain election needs --clock realtime for now (a lockstep "
+              "election is not yet deterministic)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration,
+                         chain=args.chain)
     status, la = run_launch(sc, out, opts)
     if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
         print("manet-mesh launch: no node log was written", file=sys.stderr)

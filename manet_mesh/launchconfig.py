@@ -15,9 +15,10 @@ DEPLOY_DIR = Path(__file__).resolve().parent.parent / "deploy"
 FIELDS: dict[str, tuple[type, ...]] = {
     "clock": (str,), "speed": (int, float), "tc": (int, float), "jitter": (int, float),
     "jitter_kind": (str,), "loss": (int, float), "los": (bool,), "duration": (int, float),
-    "seed": (int,),
+    "seed": (int,), "chain": (str,),
 }
-CHOICES = {"clock": ("lockstep", "realtime"), "jitter_kind": ("constant", "uniform", "normal")}
+CHOICES = {"clock": ("lockstep", "realtime"), "jitter_kind": ("constant", "uniform", "normal"),
+           "chain": ("supervisor", "election")}
 
 
 def load_launch_config(name_or_path: str) -> dict[str, Any]:

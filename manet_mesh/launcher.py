@@ -38,6 +38,7 @@ class LaunchOptions:
     link: LinkParams = field(default_factory=LinkParams)
     duration: float | None = None
     startup_timeout: float = 120.0  # [wall s]
+    chain: str = "supervisor"
     progress: bool = True
 
 
@@ -85,7 +86,7 @@ class Launcher:
                 "--t0", repr(t0), "--tc", repr(lk.tc), "--jitter", repr(lk.jitter),
                 "--jitter-kind", lk.jitter_kind, "--loss", repr(lk.loss),
                 "--parent-pid", str(os.getpid()),
-                "--startup-timeout", repr(o.startup_timeout)]
+                "--startup-timeout", repr(o.startup_timeout), "--chain", o.chain]
         if lk.los:
             argv.append("--los")
         if o.duration is not None:

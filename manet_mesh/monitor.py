@@ -15,6 +15,8 @@ from types import TracebackType
 
 import numpy as np
 
+from manet_mesh.election import Commit
+from manet_mesh.election.codec import decode_election
 from manet_mesh.network.radio import bridge_holds
 from manet_mesh.scenario import Scenario
 from manet_mesh.transport import Transport
@@ -29,7 +31,7 @@ class Monitor:
         self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12], listen="tcp/127.0.0.1:0",
                             connect=[hub], member=False)
         self.poses: dict[str, Pose] = {}
-        self.chain: ChainMsg | None = None
+        self.chain: ChainMsg | Commit | None = None
         self.live: set[str] = set()
         self.tty = sys.stderr.isatty()
         self.last_print = 0.0
@@ -56,7 +58,12 @@ class Monitor:
                 item = self.tr.inbox.get(timeout=max(0.0, left))
             except queue.Empty:
                 break
-            if item.kind == "msg":
+            if item.kind == "elect":
+                e = decode_election(item.payload, frozenset(self.names))
+                if (not isinstance(e, Reject) and isinstance(e.msg, Commit)
+                        and (self.chain is None or e.msg.epoch >= self.chain.epoch)):
+                    self.chain = e.msg
+            elif item.kind == "msg":
                 msg = decode(item.payload, known_sources=frozenset(self.names),
                              max_nodes=len(self.names))
                 if isinstance(msg, Pose):

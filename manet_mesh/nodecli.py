@@ -46,4 +46,4 @@ def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig
         link=LinkParams(tc=a.tc, jitter=a.jitter, jitter_kind=a.jitter_kind, loss=a.loss,
                         los=a.los),
         parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
-        duration=a.duration, startup_timeout=a.startup_timeout)
+        duration=a.duration, startup_timeout=a.startup_timeout, chain=a.chain)

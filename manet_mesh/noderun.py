@@ -37,6 +37,9 @@ from typing import Literal
 import numpy as np
 
 from manet_mesh.control.policy import Tuning
+from manet_mesh.election import Committed, ElectionNode, ElectionParams, Output
+from manet_mesh.election import Heard as ElectionHeard
+from manet_mesh.election.codec import Elect, decode_election, encode_election
 from manet_mesh.initial import initial_positions
 from manet_mesh.network.link import LinkModel, LinkParams
 from manet_mesh.network.radio import bridge_holds
@@ -68,6 +71,7 @@ class NodeConfig:
     step_timeout: float = 30.0  # lockstep: longest wait for one barrier [wall s]
     parent_pid: int | None = None  # exit when this process is gone
     duration: float | None = None  # override of the scenario's duration [sim s]
+    chain: Literal["supervisor", "election"] = "supervisor"  # who owns the virtual chain
 
 
 def _die_with_parent() -> None:
@@ -107,6 +111,99 @@ class NodeProcess:
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
             self.connected = True
         self.duration = cfg.duration if cfg.duration is not None else sc.duration
+        self.election: ElectionNode | None = None
+        self.elect_filter = SeqFilter()
+        self.elect_pending: list[tuple[float, int, Elect]] = []
+        if cfg.chain == "election":
+            self.epoch_file = cfg.run_dir / "nodes" / "base.epoch"
+            self.election = self._new_election(sc)
+
+    def _new_election(self, sc: Scenario) -> ElectionNode:
+        v_max = max(n.v_max for n in sc.nodes)
+        lk = self.cfg.link
+        hop = lk.tc + lk.jitter  # [s]
+        n = sc.n_antennas
+        params = ElectionParams(
+            base="base", antennas=tuple(self.names[1:-1]), agent="agent",
+            r_max={nd.name: nd.r_max for nd in sc.nodes},
+            # a decision takes a round to arrive: keep links clear of r_max by what the two
+            # ends can drift meanwhile
+            margin=2.0 * v_max * (sc.T + (3 * n + 1) * hop),
+            fresh=3.0 * sc.T, period=1.0, min_gap=sc.T,
+            resend=max(sc.T, 2.5 * hop), round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop),
+            gossip_period=1.0)
+        role = self.node.kind
+        persisted = 0
+        if role == "base" and self.epoch_file.exists():
+            persisted = int(self.epoch_file.read_text().strip() or 0)
+        return ElectionNode(self.cfg.name, role, params=params, persisted_epoch=persisted)
+
+    def _election_out(self, out: Output, now: float) -> None:
+        """Carry out an election Output in order: effects, messages, decision, events."""
+        assert self.election is not None
+        for eff in out.effects:  # persist before anything of that epoch leaves this node
+            tmp = self.epoch_file.with_suffix(".tmp")
+            with tmp.open("w") as fh:
+                fh.write(str(eff.epoch))
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, self.epoch_file)
+            self._election_out(self.election.persisted(eff.epoch, now), now)
+        for msg in out.messages:
+            data = encode_election(msg, self.seq, now)
+            self.tr.publish_election(data)
+            self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
+            self.seq += 1
+        if out.decision is not None:
+            self._follow(out.decision)
+        for kind, detail in out.events:
+            self.log.event(now, self.cfg.name, kind, detail)
+
+    def _follow(self, d: Committed) -> None:
+        view = ChainView(d.epoch, tuple(self.names.index(a) for a in d.order),
+                         None if d.agent_link is None else self.names.index(d.agent_link))
+        if self.view is None or view != self.view:
+            self.log.chain(self.node_t(), d.epoch, list(d.order), d.agent_link)
+            if self.is_base:
+                how = ("complete" if d.complete else "partial") + (", kept" if d.kept else "")
+                self.log.event(self.node_t(), "base", "chain_changed",
+                               f"epoch {d.epoch}: elected ({how})")
+        self.view = view
+
+    def _election_tick(self, now: float) -> None:
+        if self.election is None:
+            return
+        while self.elect_pending and self.elect_pending[0][0] <= now + 1e-12:
+            _, _, e = heapq.heappop(self.elect_pending)
+            self._election_out(self.election.on_message(e.msg, now), now)
+        neighbours = {self.names[j]: ElectionHeard(h.pos, h.t)
+                      for j, h in self.node.known.items()}
+        alive = frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
+        self._election_out(self.election.on_tick(now, self.node.pos, neighbours, alive), now)
+
+    def _on_elect(self, item: Inbound) -> None:
+        key_src = self.tr.sender_of(item.key)
+        e = decode_election(item.payload, self.roster)
+        if isinstance(e, Reject):
+            self._reject(e.reason, e.src or key_src)
+            return
+        if e.src != key_src:
+            self._reject(f"election src {e.src!r} on the key of {key_src!r}", key_src)
+            return
+        if e.src == self.cfg.name or self.election is None:
+            return
+        stale = self.elect_filter.accept(e)  # type: ignore[arg-type]
+        if stale is not None:
+            self._reject(stale.reason, e.src)
+            return
+        sender = self.latest.get(e.src)
+        if sender is None:  # no pose yet: we cannot place the sender, the radio drops it
+            return
+        delay = self.link.deliver(e.src, self.cfg.name, e.seq, sender.pos, self.node.pos)
+        if delay is None:
+            return
+        self._order += 1
+        heapq.heappush(self.elect_pending, (e.t_send + delay, self._order, e))
 
     # -- inbound ---------------------------------------------------------------------------
     def _reject(self, reason: str, src: str | None) -> None:
@@ -119,6 +216,9 @@ class NodeProcess:
         return self._t
 
     def _handle(self, item: Inbound) -> None:
+        if item.kind == "elect":
+            self._on_elect(item)
+            return
         if item.kind != "msg":
             member = self.tr.member_of(item.key)
             if member is None:
@@ -245,6 +345,8 @@ class NodeProcess:
             self.log.event(t, "agent", "reconnected" if ok else "disconnected",
                            "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost"))
             self.connected = ok
+        if self.election is not None:
+            return  # the chain is elected, not supervised
         if step == 0 and self.sup.view is None:
             first, _ = self.sup.update(pos, members)
             self._publish_chain(0, t, first)
@@ -349,9 +451,10 @@ class NodeProcess:
             if stop_now(done_at, t, sc.linger):
                 return
             self._send(self._pose(k, t))
+            self._election_tick(t)
             if self.is_base:
                 others = {n: p for n, p in self.latest.items() if n in self.live}
-                if self.sup.view is not None or all(
+                if self.sup.view is not None or self.election is not None or all(
                         n in others for n in self.names if n != self.cfg.name):
                     self._supervise(k, t, others)
             self._control(k, t, late > period / 2)

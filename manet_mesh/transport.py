@@ -2,6 +2,7 @@
 
 Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
   msg/<name>                 wire messages (msgpack, manet_mesh.wire) sent by node <name>
+  elect/<name>               chain-election messages (manet_mesh.election.codec)
   alive/<name>/<incarnation> liveliness token of a running node process
 
 Measured on this machine kind (FIELD-NOTES): a slow subscriber callback or a full FIFO
@@ -28,7 +29,7 @@ QUEUE_CAPACITY = 65_536  # inbound items buffered between callback and loop [1]
 class Inbound:
     """One item handed from a Zenoh callback to the node loop."""
 
-    kind: Literal["msg", "alive", "gone"]
+    kind: Literal["msg", "elect", "alive", "gone"]
     key: str
     payload: bytes  # empty for liveliness items
 
@@ -72,6 +73,9 @@ class Transport:
         self._pub = s.declare_publisher(f"{self.prefix}/msg/{self.name}",
                                         congestion_control=zenoh.CongestionControl.DROP)
         self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
+        self._keep.append(s.declare_subscriber(f"{self.prefix}/elect/*", self._on_elect))
+        self._elect_pub = s.declare_publisher(f"{self.prefix}/elect/{self.name}",
+                                              congestion_control=zenoh.CongestionControl.DROP)
         self._keep.append(s.liveliness().declare_subscriber(
             f"{self.prefix}/alive/**", self._on_alive, history=True))
         if self._member:
@@ -98,6 +102,9 @@ class Transport:
     def _on_msg(self, sample: Any) -> None:
         self._push(Inbound("msg", str(sample.key_expr), bytes(sample.payload.to_bytes())))
 
+    def _on_elect(self, sample: Any) -> None:
+        self._push(Inbound("elect", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+
     def _on_alive(self, sample: Any) -> None:
         gone = sample.kind == zenoh.SampleKind.DELETE
         self._push(Inbound("gone" if gone else "alive", str(sample.key_expr), b""))
@@ -105,10 +112,15 @@ class Transport:
     def publish(self, payload: bytes) -> None:
         self._pub.put(payload)
 
+    def publish_election(self, payload: bytes) -> None:
+        self._elect_pub.put(payload)
+
     def sender_of(self, key: str) -> str | None:
-        """Node name from a msg key, None when the key is not a msg key of this run."""
-        head = f"{self.prefix}/msg/"
-        return key[len(head):] if key.startswith(head) else None
+        """Node name from a msg or elect key, None when the key is not one of this run."""
+        for head in (f"{self.prefix}/msg/", f"{self.prefix}/elect/"):
+            if key.startswith(head):
+                return key[len(head):]
+        return None
 
     def member_of(self, key: str) -> tuple[str, str] | None:
         """(name, incarnation) from a liveliness key of this run."""

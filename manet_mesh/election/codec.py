@@ -1,0 +1,173 @@
+"""Wire form of the election messages: a wire v1 envelope of type "elect".
+
+The envelope (`v`, `type`, `src`, `seq`, `t_send`, `p`) is the one of manet_mesh.wire; the
+payload is {"k": message class name, "f": {field: value}}.  Decoding validates every field
+against the message's spec (types, finite non-negative lengths, names in the roster, bounded
+lengths), so remote garbage is a Reject naming the message and field, never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Collection
+from dataclasses import dataclass, fields
+from typing import Any
+
+import msgpack
+
+from manet_mesh.election.messages import Ack, Commit, Message, Probe, Report, Stretched, Token
+from manet_mesh.wire import MAX_MESSAGE_BYTES, WIRE_VERSION, Reject
+
+TYPE = "elect"
+KINDS: dict[str, type[Message]] = {c.__name__: c for c in
+                                   (Token, Probe, Report, Ack, Commit, Stretched)}
+MAX_LIST = 256  # longest name / length list in a message [1]
+
+
+@dataclass(frozen=True, slots=True)
+class Elect:
+    """A received election message with its envelope (for the sequence filter and the log)."""
+
+    src: str
+    seq: int
+    t_send: float  # [s]
+    msg: Message
+
+
+class BadFieldError(Exception):
+    pass
+
+
+def _name(v: Any, roster: Collection[str], label: str) -> str:
+    if type(v) is not str or v not in roster:
+        raise BadFieldError(f"{label} is not a known node name")
+    return v
+
+
+def _int(v: Any, label: str) -> int:
+    if type(v) is not int or not 0 <= v < 2**63:
+        raise BadFieldError(f"{label} is not an int >= 0")
+    return v
+
+
+def _length(v: Any, label: str, allow_inf: bool = False) -> float:
+    if type(v) not in (int, float) or v < 0 or (math.isinf(v) and not allow_inf) or v != v:
+        raise BadFieldError(f"{label} is not a finite length >= 0")
+    return float(v)
+
+
+def _list(v: Any, label: str) -> list[Any]:
+    if type(v) is not list or len(v) > MAX_LIST:
+        raise BadFieldError(f"{label} is not a list of at most {MAX_LIST}")
+    return v
+
+
+def _bool(v: Any, label: str) -> bool:
+    if type(v) is not bool:
+        raise BadFieldError(f"{label} is not a bool")
+    return v
+
+
+def _field(kind: str, name: str, v: Any, roster: Collection[str]) -> Any:
+    label = f"elect.{kind}.{name}"
+    if name in ("src", "origin", "pred"):
+        return _name(v, roster, label)
+    if name == "to":
+        return None if v is None else _name(v, roster, label)
+    if name == "agent_link":
+        return None if v is None else _name(v, roster, label)
+    if name in ("epoch", "nonce"):
+        return _int(v, label)
+    if name in ("members", "chain", "path", "route", "order", "unchained"):
+        items = tuple(_name(x, roster, f"{label}[]") for x in _list(v, label))
+        if len(set(items)) != len(items):
+            raise BadFieldError(f"{label} repeats a name")
+        return items
+    if name == "links":
+        return tuple(_length(x, f"{label}[]") for x in _list(v, label))
+    if name == "distance":
+        return _length(v, label, allow_inf=True)
+    if name in ("complete", "kept", "ok", "broken"):
+        return _bool(v, label)
+    if name == "stage":
+        if v not in ("walk", "probe"):
+            raise BadFieldError(f"{label} is not walk or probe")
+        return v
+    if name == "key":
+        if type(v) is not str or len(v) > 512:
+            raise BadFieldError(f"{label} is not a short string")
+        return v
+    if name == "agent":
+        out = []
+        for x in _list(v, label):
+            if type(x) is not list or len(x) != 3:
+                raise BadFieldError(f"{label}[] is not [name, distance, fresh]")
+            out.append((_name(x[0], roster, f"{label}[].name"),
+                        _length(x[1], f"{label}[].distance"), _bool(x[2], f"{label}[].fresh")))
+        return tuple(out)
+    raise BadFieldError(f"{label}: unknown field")  # pragma: no cover - the spec covers every field
+
+
+def encode_election(msg: Message, seq: int, t_send: float) -> bytes:
+    """Envelope bytes of one election message (ValueError when it would not decode)."""
+    kind = type(msg).__name__
+    if kind not in KINDS:
+        raise ValueError(f"not an election message: {kind}")
+    f = {fl.name: _plain(getattr(msg, fl.name)) for fl in fields(msg)}
+    env = {"v": WIRE_VERSION, "type": TYPE, "src": msg.src, "seq": seq, "t_send": t_send,
+           "p": {"k": kind, "f": f}}
+    buf: bytes = msgpack.packb(env, use_bin_type=True)
+    if len(buf) > MAX_MESSAGE_BYTES:
+        raise ValueError(f"election {kind} is {len(buf)} B > {MAX_MESSAGE_BYTES} B")
+    return buf
+
+
+def _plain(v: Any) -> Any:
+    return [_plain(x) for x in v] if isinstance(v, tuple) else v
+
+
+def decode_election(buf: bytes, roster: Collection[str]) -> Elect | Reject:
+    """Bytes received on an election key -> Elect, or a Reject naming what was wrong."""
+    if len(buf) > MAX_MESSAGE_BYTES:
+        return Reject(f"election message of {len(buf)} B exceeds {MAX_MESSAGE_BYTES} B")
+    try:
+        env = msgpack.unpackb(buf, raw=False, strict_map_key=True, max_array_len=MAX_LIST,
+                              max_map_len=16, max_str_len=MAX_MESSAGE_BYTES, max_bin_len=0,
+                              max_ext_len=0)
+    except (ValueError, TypeError, RecursionError, msgpack.UnpackException) as exc:
+        return Reject(f"malformed msgpack: {type(exc).__name__}")
+    if type(env) is not dict or set(env) != {"v", "type", "src", "seq", "t_send", "p"}:
+        return Reject("election envelope keys are not v, type, src, seq, t_send, p")
+    if env["v"] != WIRE_VERSION or env["type"] != TYPE:
+        return Reject(f"election envelope: unsupported version/type {env['v']!r}/"
+                      f"{env['type']!r}")
+    return parse_election(env, roster)
+
+
+def parse_election(env: dict[str, Any], roster: Collection[str]) -> Elect | Reject:
+    """An "elect" envelope (already unpacked, version and keys checked) -> Elect or Reject."""
+    src = env.get("src") if env.get("src") in roster else None
+    try:
+        p = env["p"]
+        if type(p) is not dict or set(p) != {"k", "f"} or p["k"] not in KINDS:
+            raise BadFieldError("elect payload is not {k: known kind, f: fields}")
+        cls = KINDS[p["k"]]
+        names = [fl.name for fl in fields(cls)]
+        got = p["f"]
+        if type(got) is not dict or set(got) != set(names):
+            raise BadFieldError(f"elect.{p['k']} fields are not exactly {', '.join(names)}")
+        values = {n: _field(p["k"], n, got[n], roster) for n in names}
+        if values["src"] != env["src"]:
+            raise BadFieldError(f"elect.{p['k']}.src differs from the envelope's")
+        if cls is Commit and values["to"] is not None:
+            raise BadFieldError("elect.Commit.to must be null (a commit is flooded)")
+        seq = _int(env["seq"], "elect.seq")
+        t = env["t_send"]
+        if type(t) not in (int, float) or not 0 <= t <= 1e9:
+            raise BadFieldError("elect.t_send is not a time in [0, 1e9]")
+        build: Callable[..., Message] = cls
+        return Elect(values["src"], seq, float(t), build(**values))
+    except BadFieldError as exc:
+        return Reject(str(exc), src)
+    except (KeyError, TypeError) as exc:
+        return Reject(f"elect envelope malformed: {type(exc).__name__}", src)
