@@ -101,15 +101,16 @@ class Launcher:
 
     def start(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
+        # Realtime: sim t = 0 a little after every process has had time to import and join
+        # (imports alone take ~1.5 s of CPU per process on 2 cores).
+        t0 = time.time() + (10.0 + 1.0 * len(self.sc.nodes) if self.opts.clock == "realtime"
+                            else 0.0)
         with (self.out / "run.json").open("w") as fh:
             json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
                        "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
                        "seed": self.sc.seed, "clock": self.opts.clock,
-                       "speed": self.opts.speed, "link": self.opts.link.__dict__}, fh, indent=2)
-        # Realtime: sim t = 0 a little after every process has had time to import and join.
-        # (imports alone take ~1.5 s of CPU per process on 2 cores)
-        t0 = time.time() + (10.0 + 1.0 * len(self.sc.nodes) if self.opts.clock == "realtime"
-                            else 0.0)
+                       "speed": self.opts.speed, "link": self.opts.link.__dict__,
+                       "chain": self.opts.chain, "t0_wall": t0}, fh, indent=2)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
         for spec in self.sc.nodes:

@@ -106,6 +106,7 @@ class NodeProcess:
         self._t = 0.0  # sim time of the step in progress [s]
         self._order = 0
         self.said_bye: set[str] = set()
+        self._seen_all = False
         if self.is_base:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
@@ -170,12 +171,17 @@ class NodeProcess:
                                f"epoch {d.epoch}: elected ({how})")
         self.view = view
 
-    def _election_tick(self, now: float) -> None:
-        if self.election is None:
-            return
+    def _election_release(self, now: float) -> None:
+        """Hand the protocol every election message the link model has delivered by now."""
+        assert self.election is not None
         while self.elect_pending and self.elect_pending[0][0] <= now + 1e-12:
             _, _, e = heapq.heappop(self.elect_pending)
             self._election_out(self.election.on_message(e.msg, now), now)
+
+    def _election_tick(self, now: float) -> None:
+        if self.election is None:
+            return
+        self._election_release(now)
         neighbours = {self.names[j]: ElectionHeard(h.pos, h.t)
                       for j, h in self.node.known.items()}
         alive = frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
@@ -302,12 +308,18 @@ class NodeProcess:
 
     def pump(self, until_wall: float, done: Callable[[], bool] | None = None) -> None:
         """Handle inbound items until the wall deadline or until `done()` holds."""
+        # Election messages are handed over when the link model delivers them, not at the
+        # next control step (a round is 3n + 1 hops: one step per hop would take seconds).
+        between = self.election is not None and self.cfg.clock == "realtime"
+        wait_cap = 0.01 if between else 0.2  # [wall s]
         while not self.stopping:
             if done is not None and done():
                 return
+            if between:
+                self._election_release((time.time() - self.cfg.t0_wall) * self.cfg.speed)
             left = until_wall - time.monotonic()
             try:
-                item = self.tr.inbox.get(timeout=max(0.0, min(left, 0.2)))
+                item = self.tr.inbox.get(timeout=max(0.0, min(left, wait_cap)))
             except queue.Empty:
                 if left <= 0:
                     return
@@ -454,8 +466,9 @@ class NodeProcess:
             self._election_tick(t)
             if self.is_base:
                 others = {n: p for n, p in self.latest.items() if n in self.live}
-                if self.sup.view is not None or self.election is not None or all(
-                        n in others for n in self.names if n != self.cfg.name):
+                self._seen_all = self._seen_all or all(
+                    n in others for n in self.names if n != self.cfg.name)
+                if self._seen_all:  # judge the bridge once every node has been heard of
                     self._supervise(k, t, others)
             self._control(k, t, late > period / 2)
             self.log.maybe_flush(time.time())
