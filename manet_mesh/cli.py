@@ -82,9 +82,10 @@ def _launch(args: argparse.Namespace) -> int:
               f"T = {sc.T:g} s (the paper requires T > T_c)", file=sys.stderr)
     initial_positions(sc)  # refuse an impossible start before any process starts
     out = Path(args.out) if args.out else default_out_dir(sc)
-    if args.chain == "election" and args.clock != "realtime":
-        print("manet-mesh launch: --chain election needs --clock realtime for now (a lockstep "
-              "election is not yet deterministic)", file=sys.stderr)
+    if args.chain == "election" and args.clock == "lockstep" and (
+            link.loss > 0 or link.worst_delay() >= sc.T):
+        print("manet-mesh launch: a lockstep election runs each round within one step: it "
+              "needs --loss 0 and T_c + jitter < T (use --clock realtime)", file=sys.stderr)
         return EXIT_BAD_INPUT
     opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration,
                          chain=args.chain)

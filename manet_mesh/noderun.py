@@ -107,6 +107,9 @@ class NodeProcess:
         self._order = 0
         self.said_bye: set[str] = set()
         self._seen_all = False
+        self._ticked_t = -math.inf  # sim time of the last election tick [s]
+        self._tick_pos: tuple[float, float] = self.node.pos  # own position then [m]
+        self._tick_poses: dict[str, tuple[float, float]] = {}  # everyone's, lockstep [m]
         if self.is_base:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
@@ -129,8 +132,14 @@ class NodeProcess:
             r_max={nd.name: nd.r_max for nd in sc.nodes},
             # a decision takes a round to arrive: keep links clear of r_max by what the two
             # ends can drift meanwhile
-            margin=2.0 * v_max * (sc.T + (3 * n + 1) * hop),
-            fresh=3.0 * sc.T, period=1.0, min_gap=sc.T,
+            # (lockstep: the decision arrives at the next step, like the supervisor's; its
+            # first chain is taken at r_max, so no margin, see docs/election.md)
+            margin=0.0 if self.cfg.clock == "lockstep" else 2.0 * v_max * (
+                sc.T + (3 * n + 1) * hop),
+            fresh=3.0 * sc.T,
+            # lockstep: a round at every step, like the supervisor's decision per step
+            period=sc.T if self.cfg.clock == "lockstep" else 1.0,
+            min_gap=0.0 if self.cfg.clock == "lockstep" else sc.T,
             resend=max(sc.T, 2.5 * hop), round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop),
             gossip_period=1.0)
         role = self.node.kind
@@ -155,7 +164,7 @@ class NodeProcess:
             self.tr.publish_election(data)
             self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
             self.seq += 1
-        if out.decision is not None:
+        if out.decision is not None and (self.cfg.clock == "realtime" or self.is_base):
             self._follow(out.decision)
         for kind, detail in out.events:
             self.log.event(now, self.cfg.name, kind, detail)
@@ -172,20 +181,34 @@ class NodeProcess:
         self.view = view
 
     def _election_release(self, now: float) -> None:
-        """Hand the protocol every election message the link model has delivered by now."""
+        """Hand the protocol every election message the link model has delivered by now.
+
+        Lockstep: messages of step k wait until this node has ticked step k (its neighbour
+        table is that of step k), and the radio range is judged on the poses of that step,
+        so the outcome does not depend on which process happened to run first.
+        """
         assert self.election is not None
-        while self.elect_pending and self.elect_pending[0][0] <= now + 1e-12:
+        while self.elect_pending and self.elect_pending[0][0] <= now + 1e-9:
             _, _, e = heapq.heappop(self.elect_pending)
+            if self.cfg.clock == "lockstep":
+                sender = self._tick_poses.get(e.src)
+                if sender is None or self.link.deliver(
+                        e.src, self.cfg.name, e.seq, sender, self._tick_pos) is None:
+                    continue
             self._election_out(self.election.on_message(e.msg, now), now)
 
     def _election_tick(self, now: float) -> None:
         if self.election is None:
             return
-        self._election_release(now)
+        if self.cfg.clock == "realtime":
+            self._election_release(now)
         neighbours = {self.names[j]: ElectionHeard(h.pos, h.t)
                       for j, h in self.node.known.items()}
+        self._ticked_t, self._tick_pos = now, self.node.pos
         alive = frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
         self._election_out(self.election.on_tick(now, self.node.pos, neighbours, alive), now)
+        if self.cfg.clock == "lockstep":  # messages of this step that came early
+            self._election_release(now)
 
     def _on_elect(self, item: Inbound) -> None:
         key_src = self.tr.sender_of(item.key)
@@ -201,6 +224,12 @@ class NodeProcess:
         stale = self.elect_filter.accept(e)  # type: ignore[arg-type]
         if stale is not None:
             self._reject(stale.reason, e.src)
+            return
+        if self.cfg.clock == "lockstep":
+            self._order += 1
+            heapq.heappush(self.elect_pending, (e.t_send, self._order, e))
+            if e.t_send <= self._ticked_t + 1e-9:  # this node has ticked that step
+                self._election_release(self._ticked_t)
             return
         sender = self.latest.get(e.src)
         if sender is None:  # no pose yet: we cannot place the sender, the radio drops it
@@ -414,10 +443,14 @@ class NodeProcess:
             self._t = t
             self._send(self._pose(k, t))
             deadline = time.monotonic() + self.cfg.step_timeout
-            self.pump(deadline, lambda k=k: self._barrier_done(k))  # type: ignore[misc]
+            # Election: the chain of step k is elected from the poses of step k-1 (k-1 = 0 at
+            # the start), which every node must feed to its protocol first: so wait for the
+            # poses, tick, and only then for the chain.
+            phase1 = self._poses_done if self.election is not None else self._barrier_done
+            self.pump(deadline, lambda k=k, f=phase1: f(k))  # type: ignore[misc]
             if self.stopping:
                 return
-            if not self._barrier_done(k):
+            if not phase1(k):
                 raise TimeoutError(f"{self.cfg.name}: step {k} barrier timed out; "
                                    f"have {sorted(self.poses.get(k, {}))}")
             here = self.poses.pop(k, {})
@@ -429,19 +462,55 @@ class NodeProcess:
             for pose in here.values():
                 self._schedule(pose, x, y)
             self._release(float(k))
+            self._tick_poses = {n: p.pos for n, p in here.items()}
             if self.is_base:  # publishes the chain for step k+1 (and, at k = 0, for step 0)
                 self._supervise(k, t, here)
+                if self.election is not None and k + 1 < steps:
+                    self._elect_for_next_step(k, t)
+            elif self.election is not None:
+                self._election_tick(t)
+                self.pump(deadline, lambda k=k: self._chain_done(k))  # type: ignore[misc]
+                if self.stopping:
+                    return
+                if not self._chain_done(k):
+                    raise TimeoutError(f"{self.cfg.name}: no chain for step {k}")
             if k in self.chains:
                 self._adopt(self.chains.pop(k))
             self._control(k, t, False)
             self.log.maybe_flush(time.time())
 
-    def _barrier_done(self, k: int) -> bool:
+    def _elect_for_next_step(self, k: int, t: float) -> None:
+        """Lockstep base: run this step's round to its end, then mark the step with it.
+
+        The round itself runs over the modelled radio, hop by hop; the ChainMsg that follows
+        is the lockstep clock's step marker (control plane, like the barrier): it makes the
+        elected decision take effect at step k+1 everywhere, which is what keeps a lockstep
+        run deterministic.
+        """
+        assert self.election is not None
+        self._election_tick(t)
+        deadline = time.monotonic() + self.cfg.step_timeout
+        self.pump(deadline, lambda: self.election is not None and self.election.round is None)
+        if self.election.round is not None:
+            raise TimeoutError(f"base: election round of step {k} did not end")
+        if self.view is None:
+            raise TimeoutError(f"base: no chain elected at step {k}")
+        msg_view = self.view
+        if k == 0:  # the first chain is also the one for step 0 (the start formed it)
+            self._publish_chain(0, t, msg_view)
+            self._adopt(self.chains.pop(0))
+        self._publish_chain(k + 1, t, msg_view)
+
+    def _poses_done(self, k: int) -> bool:
         got = self.poses.get(k, {})
-        if any(n not in got for n in self.live if n != self.cfg.name and n in self.names):
-            return False
+        return not any(n not in got for n in self.live if n != self.cfg.name and n in self.names)
+
+    def _chain_done(self, k: int) -> bool:
         base_alive = "base" in self.live or self.is_base
         return self.is_base or not base_alive or k in self.chains
+
+    def _barrier_done(self, k: int) -> bool:
+        return self._poses_done(k) and self._chain_done(k)
 
     def run_realtime(self) -> None:
         sc = self.cfg.scenario
