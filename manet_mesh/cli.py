@@ -19,7 +19,7 @@ from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 EXIT_BAD_INPUT = 2
 LAUNCH_DEFAULTS: dict[str, Any] = {"clock": "lockstep", "speed": 1.0, "tc": 0.0, "jitter": 0.0,
                                    "jitter_kind": "uniform", "loss": 0.0, "los": False,
-                                   "duration": None, "seed": None, "chain": "supervisor"}
+                                   "duration": None, "seed": None, "chain": "election"}
 
 
 def _sim(args: argparse.Namespace) -> int:

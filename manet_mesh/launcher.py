@@ -38,7 +38,7 @@ class LaunchOptions:
     link: LinkParams = field(default_factory=LinkParams)
     duration: float | None = None
     startup_timeout: float = 120.0  # [wall s]
-    chain: str = "supervisor"
+    chain: str = "election"  # "election" | "supervisor"
     progress: bool = True
 
 

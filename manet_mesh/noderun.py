@@ -116,6 +116,7 @@ class NodeProcess:
             self.connected = True
         self.duration = cfg.duration if cfg.duration is not None else sc.duration
         self.election: ElectionNode | None = None
+        self.elected: Committed | None = None  # lockstep base: the decision of this step
         self.elect_filter = SeqFilter()
         self.elect_pending: list[tuple[float, int, Elect]] = []
         if cfg.chain == "election":
@@ -164,20 +165,30 @@ class NodeProcess:
             self.tr.publish_election(data)
             self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
             self.seq += 1
-        if out.decision is not None and (self.cfg.clock == "realtime" or self.is_base):
-            self._follow(out.decision)
+        if out.decision is not None:
+            if self.cfg.clock == "realtime":
+                self._follow(out.decision)
+            elif self.is_base:  # lockstep: it applies at the next step, via the step marker
+                self.elected = out.decision
         for kind, detail in out.events:
             self.log.event(now, self.cfg.name, kind, detail)
 
-    def _follow(self, d: Committed) -> None:
-        view = ChainView(d.epoch, tuple(self.names.index(a) for a in d.order),
+    def _view_of(self, d: Committed) -> ChainView:
+        return ChainView(d.epoch, tuple(self.names.index(a) for a in d.order),
                          None if d.agent_link is None else self.names.index(d.agent_link))
+
+    @staticmethod
+    def _how(d: Committed) -> str:
+        return ("complete" if d.complete else "partial") + (", kept" if d.kept else "")
+
+    def _follow(self, d: Committed) -> None:
+        """Real time: a committed chain is followed from the moment it arrives."""
+        view = self._view_of(d)
         if self.view is None or view != self.view:
             self.log.chain(self.node_t(), d.epoch, list(d.order), d.agent_link)
             if self.is_base:
-                how = ("complete" if d.complete else "partial") + (", kept" if d.kept else "")
                 self.log.event(self.node_t(), "base", "chain_changed",
-                               f"epoch {d.epoch}: elected ({how})")
+                               f"epoch {d.epoch}: elected ({self._how(d)})")
         self.view = view
 
     def _election_release(self, now: float) -> None:
@@ -488,18 +499,34 @@ class NodeProcess:
         run deterministic.
         """
         assert self.election is not None
+        election = self.election
         self._election_tick(t)
         deadline = time.monotonic() + self.cfg.step_timeout
-        self.pump(deadline, lambda: self.election is not None and self.election.round is None)
-        if self.election.round is not None:
+
+        def lost_member() -> bool:  # a member of the round in progress left the mesh
+            return election.round is not None and any(
+                m not in self.live for m in election.round.members)
+
+        for _ in range(len(self.names)):  # each retry drops a lost member: bounded
+            self.pump(deadline, lambda: election.round is None or lost_member())
+            if election.round is None or not lost_member():
+                break
+            # The protocol sees the new liveliness set, abandons the round and starts one
+            # without the lost member, at the same sim time (liveliness starts rounds only).
+            self._election_tick(t)
+        if election.round is not None:
             raise TimeoutError(f"base: election round of step {k} did not end")
-        if self.view is None:
+        d = self.elected
+        if d is None:
             raise TimeoutError(f"base: no chain elected at step {k}")
-        msg_view = self.view
+        view = self._view_of(d)
         if k == 0:  # the first chain is also the one for step 0 (the start formed it)
-            self._publish_chain(0, t, msg_view)
+            self._publish_chain(0, t, view)
             self._adopt(self.chains.pop(0))
-        self._publish_chain(k + 1, t, msg_view)
+        elif d.epoch != self.chains[k].epoch:  # logged when it applies, like the supervisor's
+            self.log.event(t + self.cfg.scenario.T, "base", "chain_changed",
+                           f"epoch {d.epoch}: elected ({self._how(d)})")
+        self._publish_chain(k + 1, t, view)
 
     def _poses_done(self, k: int) -> bool:
         got = self.poses.get(k, {})

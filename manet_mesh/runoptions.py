@@ -17,6 +17,6 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="per-message drop probability")
     p.add_argument("--los", action="store_true", help="walls attenuate the radio range")
     p.add_argument("--duration", type=float, help="override the scenario duration [s]")
-    p.add_argument("--chain", choices=("supervisor", "election"), default="supervisor",
-                   help="who owns the virtual chain: the paper's supervisor at the base, or "
-                        "the distributed election (real-time clock only, for now)")
+    p.add_argument("--chain", choices=("election", "supervisor"), default="election",
+                   help="who owns the virtual chain: the distributed election (default), or "
+                        "the paper's central supervisor at the base, for comparison")

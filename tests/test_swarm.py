@@ -30,7 +30,7 @@ def _alive(pid: int) -> bool:
 def lockstep_two_walls(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
     out = tmp_path_factory.mktemp("lockstep")
     status, la = run_launch(load_scenario("two-walls"), out,
-                            LaunchOptions(clock="lockstep", progress=False))
+                            LaunchOptions(clock="lockstep", chain="supervisor", progress=False))
     merge_run(out, extra_events=la.events)
     return out, status
 
@@ -47,6 +47,45 @@ def test_lockstep_swarm_reproduces_the_simulation(lockstep_two_walls: tuple[Path
     assert got == ref_chains
 
 
+def _chain_per_step(chains: list[tuple[float, tuple[str, ...], str | None]], T: float,
+                    steps: int) -> list[tuple[tuple[str, ...], str | None]]:
+    """The (order, agent link) in force at each step, from a list of changes."""
+    out, j = [], 0
+    for k in range(steps):
+        while j + 1 < len(chains) and chains[j + 1][0] <= k * T + 1e-9:
+            j += 1
+        out.append(chains[j][1:])
+    return out
+
+
+def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path) -> None:
+    """Issue 4: with T_c = 0 and nothing lost the elected chain is Section 3.2's, each step.
+
+    Compared: the order and the agent's link in force at every step, and every position.
+    Not compared: epoch numbers (a round that ends unchanged still spends its epoch, and a
+    kept chain that becomes complete again is a new commit with the same order).
+    """
+    status, la = run_launch(load_scenario("two-walls"), tmp_path,
+                            LaunchOptions(clock="lockstep", chain="election", progress=False))
+    assert status == 0
+    merge_run(tmp_path, extra_events=la.events)
+    run = read_run(tmp_path)
+    sc = load_scenario("two-walls")
+    ref = simulate(sc)
+    assert run.pos.shape == ref.pos.shape
+    assert np.abs(run.pos - ref.pos).max() <= 1e-9
+    got = _chain_per_step([(c["t"], tuple(c["order"]), c["agent_link"]) for c in run.chains],
+                          sc.T, len(ref.t))
+    want = _chain_per_step(
+        [(t, tuple(f"antenna-{i}" for i in v.order),
+          None if v.agent_link is None else f"antenna-{v.agent_link}") for t, v in ref.chains],
+        sc.T, len(ref.t))
+    assert [k for k in range(len(want)) if got[k] != want[k]] == []
+    epochs = [c["epoch"] for c in run.chains]
+    assert epochs == sorted(set(epochs))  # strictly increasing
+    assert sum(e["kind"] == "chain_committed" for e in run.events) == len(run.chains)
+
+
 def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int]) -> None:
     out, _ = lockstep_two_walls
     pids = json.loads((out / "pids.json").read_text())
@@ -60,7 +99,7 @@ def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
     from manet_mesh.network.link import LinkParams
 
     status, la = run_launch(load_scenario("two-walls"), tmp_path,
-                            LaunchOptions(clock="realtime", speed=4.0,
+                            LaunchOptions(clock="realtime", speed=4.0, chain="election",
                                           link=LinkParams(tc=0.05), progress=False))
     assert status == 0
     merge_run(tmp_path, extra_events=la.events)
