@@ -68,18 +68,19 @@ def percentile(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))]
 
 
-def lockstep_rate(n: int, steps: int) -> float:
+def lockstep_rate(n: int, steps: int, chain: str) -> float:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sc = load_scenario(field_scenario(tmp, n, (steps - 1) * 0.3))
-        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="lockstep", progress=False))
+        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="lockstep", chain=chain,
+                                                              progress=False))
         log = read_node_log(tmp / "run" / "nodes" / "agent.mcap", ["state"])
         if status != 0 or log.first_wall_ns is None or log.last_wall_ns is None:
             raise RuntimeError(f"lockstep run of {n} antennas failed (status {status})")
         return len(log.leaf("state")) / ((log.last_wall_ns - log.first_wall_ns) / 1e9)
 
 
-def realtime_stats(n: int, duration: float) -> dict[str, float]:
+def realtime_stats(n: int, duration: float, chain: str) -> dict[str, float]:
     """Missed deadlines, pose latency and RSS of one real-time run (speed 1)."""
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -105,7 +106,8 @@ def realtime_stats(n: int, duration: float) -> dict[str, float]:
 
         th = threading.Thread(target=sample_rss, daemon=True)
         th.start()
-        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="realtime", progress=False))
+        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="realtime", chain=chain,
+                                                              progress=False))
         th.join(timeout=5)
         missed = total = 0
         tx: dict[tuple[str, int], float] = {}
@@ -175,14 +177,18 @@ def main() -> None:
     ap.add_argument("--rt-sizes", default="10,20,30,40")
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--rt-duration", type=float, default=20.0)
+    ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
+                    help="chain owner of the runs (the launcher's default: election)")
     a = ap.parse_args()
-    for n in (int(x) for x in a.sizes.split(",")):
-        print(f"lockstep  {n:3d} antennas: {lockstep_rate(n, a.steps):7.1f} steps/s", flush=True)
+    print(f"chain owner: {a.chain}", flush=True)
+    for n in (int(x) for x in a.sizes.split(",") if x):
+        rate = lockstep_rate(n, a.steps, a.chain)
+        print(f"lockstep  {n:3d} antennas: {rate:7.1f} steps/s", flush=True)
     p50, p99 = bare_zenoh_latency()
     print(f"bare zenoh pub/sub, 2 processes: one-way p50 {p50:.2f} ms  p99 {p99:.2f} ms",
           flush=True)
-    for n in (int(x) for x in a.rt_sizes.split(",")):
-        st = realtime_stats(n, a.rt_duration)
+    for n in (int(x) for x in a.rt_sizes.split(",") if x):
+        st = realtime_stats(n, a.rt_duration, a.chain)
         print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
               f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
               f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms; RSS median "

@@ -84,8 +84,9 @@ def _launch(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_out_dir(sc)
     if args.chain == "election" and args.clock == "lockstep" and (
             link.loss > 0 or link.worst_delay() >= sc.T):
-        print("manet-mesh launch: a lockstep election runs each round within one step: it "
-              "needs --loss 0 and T_c + jitter < T (use --clock realtime)", file=sys.stderr)
+        print("manet-mesh launch: --chain election with --clock lockstep runs each round "
+              "within one step: it needs --loss 0 and T_c + jitter < T; use --clock realtime "
+              "for a lossy or slow radio, or --chain supervisor", file=sys.stderr)
         return EXIT_BAD_INPUT
     opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration,
                          chain=args.chain)

@@ -12,7 +12,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from manet_mesh.control.policy import Heard, Limits, Tuning, antenna_levels, robot_levels
+from manet_mesh.control.policy import (
+    Heard,
+    Limits,
+    Tuning,
+    antenna_levels,
+    predicted,
+    robot_levels,
+)
 from manet_mesh.control.srtp import Solution, saturate, solve
 from manet_mesh.control.tasks import Vec
 from manet_mesh.scenario import Scenario
@@ -88,7 +95,8 @@ class Node:
         if self.kind == "base":
             out = StepOutput((0.0, 0.0), ())
         elif self.kind == "antenna":
-            levels = antenna_levels(self.index, self.pos, t, self.known, chain.order,
+            known = predicted(self.known, t, self.tuning.predict_horizon)
+            levels = antenna_levels(self.index, self.pos, t, known, chain.order,
                                     chain.agent_link, self.agent_index, self.limits,
                                     sc.obstacles, sc.gain, self.tuning)
             sol = solve(levels, self.pos, self.v_max)
@@ -126,7 +134,8 @@ class Node:
         sc = self.scenario
         events: list[Event] = []
         goal = self._advance_route(t, events)
-        levels = robot_levels(self.index, self.pos, t, self.known, chain.agent_link, goal,
+        known = predicted(self.known, t, self.tuning.predict_horizon)
+        levels = robot_levels(self.index, self.pos, t, known, chain.agent_link, goal,
                               self.limits, sc.obstacles, sc.agent.clearance, sc.gain, self.tuning)
         sol: Solution = solve(levels, self.pos, self.v_max)
         speed = math.hypot(*sol.v)

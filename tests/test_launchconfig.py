@@ -41,3 +41,15 @@ def test_launch_with_a_bad_config_exits_2_before_starting(tmp_path: Path,
                  str(tmp_path / "run")]) == 2
     assert "launch.speed" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flags", [["--loss", "0.05"], ["--tc", "0.3"]])
+def test_lockstep_election_on_a_lossy_or_slow_radio_is_refused_before_starting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str]) -> None:
+    """The default chain owner is the election; in lockstep each round must end within a
+    step, which a lost message or T_c >= T cannot: refused, naming both ways out."""
+    assert main(["launch", "two-walls", "--clock", "lockstep", *flags, "--out",
+                 str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "--clock realtime" in err and "--chain supervisor" in err
+    assert not (tmp_path / "run").exists()

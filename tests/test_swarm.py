@@ -84,6 +84,10 @@ def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path) -
     epochs = [c["epoch"] for c in run.chains]
     assert epochs == sorted(set(epochs))  # strictly increasing
     assert sum(e["kind"] == "chain_committed" for e in run.events) == len(run.chains)
+    from manet_mesh.analysis.check import check_run
+
+    agreed = check_run(tmp_path).get("chain epochs")
+    assert agreed.passed and "9 node logs agree" in agreed.detail, agreed.detail
 
 
 def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int]) -> None:

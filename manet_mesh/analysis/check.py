@@ -1,6 +1,6 @@
 """Re-derive the paper's guarantees from the positions in a run log alone.
 
-The controller's own bookkeeping (active tasks, chain epochs) is not trusted here: every check
+The controller's own bookkeeping (active tasks) is not trusted here: every geometric check
 recomputes geometry from /scenario and the /nodes/*/state positions, so a bug in the
 controller cannot hide a violation.  What is checked, per sample:
 
@@ -9,7 +9,9 @@ controller cannot hide a violation.  What is checked, per sample:
 - clearance: the agent keeps its clearance from walls (informational for a human agent);
 - speed: |p[k+1] - p[k]| / T and the commanded |v| stay within v_max;
 - walls: no straight motion step touches a wall;
-- goals: goals and via points are reached in order (informational for a human agent).
+- goals: goals and via points are reached in order (informational for a human agent);
+- chain epochs: /chain epochs strictly increase, and in a swarm run every node's own log
+  follows the same chain per epoch with epochs only increasing (analysis/chains.py).
 
 A node without state at a sample is absent there (cannot relay, cannot collide); a sample
 without base or agent cannot be verified and fails the bridge check.
@@ -17,6 +19,7 @@ without base or agent cannot be verified and fails the bridge check.
 
 from __future__ import annotations
 
+import itertools
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from manet_mesh.analysis.chains import MAX_LISTED, chain_agreement
 from manet_mesh.geometry import (
     as_segment_array,
     moves_cross_segments,
@@ -418,6 +422,29 @@ def _check_goals(run: RunData, human: bool) -> Check:
     )
 
 
+def _check_chains(run: RunData) -> Check:
+    """/chain epochs strictly increase; in a swarm run, every node log agrees per epoch."""
+    name = "chain epochs"
+    epochs = [int(c["epoch"]) for c in run.chains]
+    back = [(a, b) for a, b in itertools.pairwise(epochs) if b <= a]
+    if back:
+        return Check(name, False, f"/chain epoch {back[0][1]} follows {back[0][0]} "
+                                  f"({len(back)} times)")
+    nodes = run.path.parent / "nodes" if run.path is not None else None
+    if nodes is None or not nodes.is_dir():
+        return Check(name, True, f"{len(epochs)} epochs, strictly increasing (no node logs "
+                                 f"beside the run log to compare)")
+    agree = chain_agreement(nodes, run.metadata.get("run_id"))
+    bad = agree.regressions + agree.conflicts
+    if bad:
+        shown = "; ".join(bad[:MAX_LISTED])
+        return Check(name, False, f"{len(agree.regressions)} epoch regressions and "
+                                  f"{len(agree.conflicts)} conflicting chains in the node logs: "
+                                  f"{shown}", extra={"violations": bad})
+    return Check(name, True, f"{len(epochs)} epochs, strictly increasing; {agree.logs} node "
+                             f"logs agree on the chain of each of their {agree.epochs} epochs")
+
+
 def _events_info(run: RunData) -> Check:
     counts: dict[str, int] = {}
     for e in run.events:
@@ -443,6 +470,7 @@ def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> Check
         *_check_speeds(run),
         _check_crossings(run),
         _check_goals(run, human),
+        _check_chains(run),
         _events_info(run),
     ]
     where = str(run.path) if run.path is not None else "<memory>"

@@ -47,13 +47,35 @@ class Tuning:
     detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
     spread: float = 1.8  # lowest priority: keep this many d_min from other bodies [1]
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
+    predict_horizon: float = 0.5  # dead-reckon a neighbour's pose by at most this age [s]
 
     @classmethod
     def literal(cls) -> Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
         return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper",
                    spares_advance=False, detour=False, spread=1.0,
-                   chain_margin=False)
+                   chain_margin=False, predict_horizon=0.0)
+
+
+def predicted(known: Mapping[int, Heard], now: float, horizon: float) -> Mapping[int, Heard]:
+    """Neighbour poses dead-reckoned to `now` with the velocity each one reported.
+
+    The paper's controller uses p_j as if it were current; over a radio it is T_c plus up to a
+    period (more after a loss) old, and a body closing at v_max gets that much closer than the
+    controller believes (5.33 m for d_min = 6 m, building, T_c = 50 ms, 5 % loss).  The age
+    is capped at `horizon`: an old velocity says little about now.  Ages of zero (the
+    simulation, lockstep with T_c < T) leave every pose as heard.
+    """
+    if horizon <= 0.0:
+        return known
+    out: dict[int, Heard] = {}
+    for j, h in known.items():
+        age = min(now - h.t, horizon)  # [s]
+        if age > 0.0:
+            h = Heard((h.pos[0] + h.vel[0] * age, h.pos[1] + h.vel[1] * age), h.vel, h.t,
+                      h.held)
+        out[j] = h
+    return out
 
 
 @dataclass(frozen=True)
