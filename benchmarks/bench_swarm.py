@@ -76,7 +76,10 @@ def lockstep_rate(n: int, steps: int, chain: str) -> float:
                                                               progress=False))
         log = read_node_log(tmp / "run" / "nodes" / "agent.mcap", ["state"])
         if status != 0 or log.first_wall_ns is None or log.last_wall_ns is None:
-            raise RuntimeError(f"lockstep run of {n} antennas failed (status {status})")
+            timeouts = [str(e["detail"]) for g in (tmp / "run" / "nodes").glob("*.mcap")
+                        for e in read_node_log(g, []).events if e["kind"] == "timeout"]
+            raise RuntimeError(f"lockstep run of {n} antennas failed (status {status}): "
+                               + "; ".join(timeouts[:3]))
         return len(log.leaf("state")) / ((log.last_wall_ns - log.first_wall_ns) / 1e9)
 
 
@@ -182,7 +185,11 @@ def main() -> None:
     a = ap.parse_args()
     print(f"chain owner: {a.chain}", flush=True)
     for n in (int(x) for x in a.sizes.split(",") if x):
-        rate = lockstep_rate(n, a.steps, a.chain)
+        try:
+            rate = lockstep_rate(n, a.steps, a.chain)
+        except RuntimeError as exc:  # a failed size is a result too: report it, go on
+            print(f"lockstep  {n:3d} antennas: FAILED: {exc}", flush=True)
+            continue
         print(f"lockstep  {n:3d} antennas: {rate:7.1f} steps/s", flush=True)
     p50, p99 = bare_zenoh_latency()
     print(f"bare zenoh pub/sub, 2 processes: one-way p50 {p50:.2f} ms  p99 {p99:.2f} ms",

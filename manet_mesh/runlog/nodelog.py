@@ -23,17 +23,16 @@ import json
 import operator
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import LIBRARY_IDENTIFIER, Writer
 
 from manet_mesh import __version__
 from manet_mesh.runlog import schemas
+from manet_mesh.runlog.mcapfile import McapFile
 from manet_mesh.runlog.reader import _decode, _scan
 from manet_mesh.runlog.writer import _SCHEMAS, _ns, encode
 
@@ -76,23 +75,16 @@ class NodeLogWriter:
         self.path = p if p.suffix == ".mcap" else node_log_path(p, name)
         self.name = name
         self.flush_period = flush_period
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stack = ExitStack()
-        stream = self._stack.enter_context(self.path.open("wb"))
-        try:
-            self._mcap = Writer(stream, chunk_size=chunk_size)
-            self._mcap.start(profile="", library=f"manet-mesh {__version__}; {LIBRARY_IDENTIFIER}")
+        self._file = McapFile(self.path, chunk_size=chunk_size, metadata={
             # The v1 record too, so read_run() opens a node log as a one-node run.
-            self._mcap.add_metadata(schemas.METADATA_NAME, {
+            schemas.METADATA_NAME: {
                 "run_log_version": schemas.RUN_LOG_VERSION,
-                "writer": f"manet-mesh {__version__}", "log": "node", "run_id": str(run_id)})
-            self._mcap.add_metadata(schemas.NODE_METADATA_NAME, {
+                "writer": f"manet-mesh {__version__}", "log": "node", "run_id": str(run_id)},
+            schemas.NODE_METADATA_NAME: {
                 "name": name, "run_id": str(run_id), "incarnation": str(incarnation),
-                "clock": str(clock), "node_log_version": schemas.NODE_LOG_VERSION})
-            self._mcap.flush()  # type: ignore[no-untyped-call]
-        except BaseException:
-            self._stack.close()
-            raise
+                "clock": str(clock), "node_log_version": schemas.NODE_LOG_VERSION}})
+        self._mcap = self._file.writer
+        self._file.flush()  # the metadata is on disk before the first record
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._kind: str | None = None
@@ -100,7 +92,6 @@ class NodeLogWriter:
         self._last_flush: float | None = None  # wall time of the last maybe_flush flush
         self._last_call: float | None = None
         self._dirty = False
-        self._closed = False
         self.records = 0  # written so far
         self.flushed = 0  # of which on disk (as far as a SIGKILL is concerned)
 
@@ -113,21 +104,21 @@ class NodeLogWriter:
     ) -> None:
         self.close()
 
+    @property
+    def _closed(self) -> bool:
+        return self._file.closed
+
     def close(self) -> None:
         """Finish the file (summary, footer) and close it; idempotent."""
         if self._closed:
             return
-        self._closed = True
-        try:
-            self._mcap.finish()  # type: ignore[no-untyped-call]
-            self.flushed = self.records
-        finally:
-            self._stack.close()
+        self._file.close()
+        self.flushed = self.records
 
     def flush(self) -> None:
         """Write the open chunk and flush the stream: a SIGKILL loses nothing before here."""
         if not self._closed:
-            self._mcap.flush()  # type: ignore[no-untyped-call]
+            self._file.flush()
             self.flushed = self.records
             self._dirty = False
 

@@ -16,16 +16,15 @@ import json
 import math
 import operator
 from collections.abc import Mapping, Sequence
-from contextlib import ExitStack
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import LIBRARY_IDENTIFIER, Writer
 
 from manet_mesh import __version__
 from manet_mesh.runlog import foxglove, schemas
+from manet_mesh.runlog.mcapfile import McapFile
 
 RUN_FILE: Final = "run.mcap"
 _ENCODER: Final = json.JSONEncoder(separators=(",", ":"), allow_nan=False)  # = json.dumps(...)
@@ -96,23 +95,15 @@ class RunLogWriter:
                 )
             info[key] = value
         self.path = run_file(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stack = ExitStack()
-        stream = self._stack.enter_context(self.path.open("wb"))
-        try:
-            self._mcap = Writer(stream, chunk_size=chunk_size)
-            self._mcap.start(profile="", library=f"manet-mesh {__version__}; {LIBRARY_IDENTIFIER}")
-            self._mcap.add_metadata(schemas.METADATA_NAME, info)
-        except BaseException:
-            self._stack.close()
-            raise
+        self._file = McapFile(self.path, chunk_size=chunk_size,
+                              metadata={schemas.METADATA_NAME: info})
+        self._mcap = self._file.writer
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._state_channels: dict[str, tuple[int, str, str]] = {}  # name -> (id, topic, kind)
         self._view: foxglove.SceneView | None = None
         self._scene_every = scene_every
         self._scene_calls = 0
-        self._closed = False
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -127,20 +118,17 @@ class RunLogWriter:
     ) -> None:
         self.close()
 
+    @property
+    def _closed(self) -> bool:
+        return self._file.closed
+
     def close(self) -> None:
         """Finish the file (summary, footer) and close it; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._mcap.finish()  # type: ignore[no-untyped-call]
-        finally:
-            self._stack.close()
+        self._file.close()
 
     def flush(self) -> None:
         """Write the open chunk and flush the stream, so a SIGKILL loses nothing before here."""
-        if not self._closed:
-            self._mcap.flush()  # type: ignore[no-untyped-call]
+        self._file.flush()
 
     # -- channels ----------------------------------------------------------------------------
 
