@@ -45,6 +45,7 @@ from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode, enco
 
 Clock = Literal["lockstep", "realtime"]
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
+STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
 
 
 @dataclass(frozen=True)
@@ -299,13 +300,18 @@ class NodeProcess:
         nd.integrate()
 
     def wait_for_members(self) -> None:
+        """Until every node's liveliness token is seen, asking the mesh again now and then."""
         deadline = time.monotonic() + self.cfg.startup_timeout
+        asked = time.monotonic()  # the subscriber's history was the first ask [wall s]
         while not self.stopping and not set(self.names) <= set(self.live) | {self.cfg.name}:
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 missing = sorted(set(self.names) - set(self.live) - {self.cfg.name})
                 raise TimeoutError(f"{self.cfg.name}: nodes never came alive: {missing}")
-            self.pump(time.monotonic() + 0.5,
-                      lambda: set(self.names) <= set(self.live) | {self.cfg.name})
+            if now - asked >= STARTUP_REASK:
+                self.tr.query_alive()
+                asked = now
+            self.pump(now + 0.5, lambda: set(self.names) <= set(self.live) | {self.cfg.name})
 
 
 def main(cfg: NodeConfig) -> int:

@@ -109,6 +109,22 @@ class Transport:
         gone = sample.kind == zenoh.SampleKind.DELETE
         self._push(Inbound("gone" if gone else "alive", str(sample.key_expr), b""))
 
+    def query_alive(self, timeout: float = 1.0) -> None:
+        """Ask the mesh again for the live tokens; the answers arrive as "alive" items.
+
+        The liveliness subscriber's history is answered once, when it is declared.  A session
+        that had not yet joined the mesh then (one of 52 processes starting on 2 cores) heard
+        nothing of the tokens declared before it and waited out its startup timeout; asking
+        again while members are missing closes that gap.  `timeout` [s] bounds the query.
+        """
+        self._session.liveliness().get(f"{self.prefix}/alive/**", self._on_alive_reply,
+                                       timeout=timeout)
+
+    def _on_alive_reply(self, reply: Any) -> None:
+        sample = reply.ok
+        if sample is not None:
+            self._push(Inbound("alive", str(sample.key_expr), b""))
+
     def publish(self, payload: bytes) -> None:
         self._pub.put(payload)
 
