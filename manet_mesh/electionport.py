@@ -56,10 +56,11 @@ class ElectionPort:
         params = ElectionParams(
             base="base", antennas=tuple(proc.names[1:-1]), agent="agent",
             r_max={nd.name: nd.r_max for nd in sc.nodes},
-            # a decision takes a round to arrive: keep links clear of r_max by what the two
-            # ends can drift meanwhile (lockstep: the decision arrives at the next step, like
-            # the supervisor's; its first chain is taken at r_max, so no margin)
-            margin=0.0 if self.lockstep else 2.0 * v_max * (sc.T + (3 * n + 1) * hop),
+            # a new chain's links stay clear of r_max by what the two ends can drift before
+            # it is in force: a step in lockstep (the supervisor's margin, so that both
+            # decide alike), a step and a round in real time; the run's first chain is
+            # walked at r_max, as the supervisor's (ElectionParams.margin)
+            margin=2.0 * v_max * (sc.T if self.lockstep else sc.T + (3 * n + 1) * hop),
             fresh=3.0 * sc.T,
             # lockstep: a round at every step, like the supervisor's decision per step
             period=sc.T if self.lockstep else 1.0,

@@ -130,7 +130,7 @@ def test_knowledge_ignores_stale_entries_and_ties_go_to_the_lower_index() -> Non
     assert kn.distance_to(p, view, "antenna-1", 10.0) == pytest.approx(5.0)
     assert kn.distance_to(p, view, "antenna-2", 10.0) is None
     rank = {a: i for i, a in enumerate(p.antennas)}
-    assert kn.pick_next(p, rank, "base", view, p.antennas, (), 10.0) == ("antenna-1", 5.0)
+    assert kn.pick_next(p, rank, "base", view, p.antennas, (), 10.0, p.margin) == ("antenna-1", 5.0)
 
 
 # -- small swarms in the simulated network ---------------------------------------------------

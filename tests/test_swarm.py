@@ -58,19 +58,23 @@ def _chain_per_step(chains: list[tuple[float, tuple[str, ...], str | None]], T: 
     return out
 
 
-def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path) -> None:
+@pytest.mark.parametrize("name", ["two-walls", "open-field-unreachable"])
+def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path,
+                                                               name: str) -> None:
     """Issue 4: with T_c = 0 and nothing lost the elected chain is Section 3.2's, each step.
 
     Compared: the order and the agent's link in force at every step, and every position.
     Not compared: epoch numbers (a round that ends unchanged still spends its epoch, and a
     kept chain that becomes complete again is a new commit with the same order).
+    open-field-unreachable stretches the chain to its limit: it differed at two steps while
+    the election walked changes at r_max and the supervisor at r_max - 2 v_max T.
     """
-    status, la = run_launch(load_scenario("two-walls"), tmp_path,
+    status, la = run_launch(load_scenario(name), tmp_path,
                             LaunchOptions(clock="lockstep", chain="election", progress=False))
     assert status == 0
     merge_run(tmp_path, extra_events=la.events)
     run = read_run(tmp_path)
-    sc = load_scenario("two-walls")
+    sc = load_scenario(name)
     ref = simulate(sc)
     assert run.pos.shape == ref.pos.shape
     assert np.abs(run.pos - ref.pos).max() <= 1e-9
@@ -87,7 +91,7 @@ def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path) -
     from manet_mesh.analysis.check import check_run
 
     agreed = check_run(tmp_path).get("chain epochs")
-    assert agreed.passed and "9 node logs agree" in agreed.detail, agreed.detail
+    assert agreed.passed and f"{len(sc.nodes)} node logs agree" in agreed.detail, agreed.detail
 
 
 def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int]) -> None:

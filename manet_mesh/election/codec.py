@@ -87,6 +87,8 @@ def _field(kind: str, name: str, v: Any, roster: Collection[str]) -> Any:
         return tuple(_length(x, f"{label}[]") for x in _list(v, label))
     if name == "distance":
         return _length(v, label, allow_inf=True)
+    if name == "margin":
+        return _length(v, label)
     if name in ("complete", "kept", "ok", "broken"):
         return _bool(v, label)
     if name == "stage":

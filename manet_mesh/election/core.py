@@ -162,13 +162,14 @@ class NodeCore:
 
     # -- the walk (Section 3.2 step 2) and the probe -------------------------------------------
     def _walk_step(self, epoch: int, members: tuple[str, ...], chain: tuple[str, ...],
-                   links: tuple[float, ...], agent: tuple[AgentSeen, ...], now: float,
-                   out: Output) -> None:
+                   links: tuple[float, ...], agent: tuple[AgentSeen, ...], margin: float,
+                   now: float, out: Output) -> None:
         """I am the tail: hand the token to my closest un-chained member, or report back."""
-        nxt = kn.pick_next(self.params, self.rank, self.name, self.view, members, chain, now)
+        nxt = kn.pick_next(self.params, self.rank, self.name, self.view, members, chain, now,
+                           margin)
         if nxt is not None:
             self._send(Token(self.name, nxt[0], epoch, members, (*chain, nxt[0]),
-                             (*links, nxt[1]), agent), now, out)
+                             (*links, nxt[1]), agent, margin), now, out)
         elif chain:
             to = self._pred(chain, self.name) or self.params.base
             self._send(Report(self.name, to, epoch, "walk", chain, links, agent, True), now, out)
@@ -178,7 +179,7 @@ class NodeCore:
     def _on_token(self, msg: Token, now: float, out: Output) -> None:
         if self.role == "antenna" and msg.chain and msg.chain[-1] == self.name:
             self._walk_step(msg.epoch, msg.members, msg.chain, msg.links,
-                            msg.agent + self._seen_agent(now), now, out)
+                            msg.agent + self._seen_agent(now), msg.margin, now, out)
 
     def _on_probe(self, msg: Probe, now: float, out: Output) -> None:
         path, i = msg.path, len(msg.links) - 1

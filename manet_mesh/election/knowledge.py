@@ -39,9 +39,9 @@ def distance_to(params: ElectionParams, view: View, other: str, now: float) -> f
 
 def pick_next(params: ElectionParams, rank: Mapping[str, int], me: str, view: View,
               members: tuple[str, ...], chain: tuple[str, ...],
-              now: float) -> tuple[str, float] | None:
+              now: float, margin: float) -> tuple[str, float] | None:
     """Step 2: the closest un-chained member inside my disk (r_max - margin), or None."""
-    reach = params.r_max[me] - params.margin
+    reach = params.r_max[me] - margin
     best: tuple[float, int, str] | None = None
     for m in members:
         if m == me or m in chain:
@@ -90,12 +90,12 @@ def choose_agent_link(seen: tuple[AgentSeen, ...], order: tuple[str, ...],
 
 
 def walk_links_ok(params: ElectionParams, chain: tuple[str, ...],
-                  links: tuple[float, ...]) -> bool:
+                  links: tuple[float, ...], margin: float) -> bool:
     """The base's recheck of a walk: one judged hop per antenna, each inside r_max - margin."""
     if len(links) != len(chain) or len(set(chain)) != len(chain):
         return False
     hops = (params.base, *chain)
-    return all(d <= params.r_max[hops[j]] - params.margin for j, d in enumerate(links))
+    return all(d <= params.r_max[hops[j]] - margin for j, d in enumerate(links))
 
 
 def kept_links_ok(params: ElectionParams, path: tuple[str, ...],

@@ -49,6 +49,7 @@ class Token:
     chain: tuple[str, ...]
     links: tuple[float, ...]  # [m]
     agent: tuple[AgentSeen, ...]
+    margin: float = 0.0  # [m] this round's walk margin, set by the base (see ElectionParams)
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +101,7 @@ class Commit:
     kept: bool  # the previous chain was kept (the walk was incomplete, the probe held)
     unchained: tuple[str, ...]  # members left out: they must rejoin
     links: tuple[float, ...]  # [m] judged hop lengths, base -> order[0] first
+    margin: float = 0.0  # [m] walked links were judged within r_max - margin
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,15 +145,16 @@ class Committed:
     kept: bool = False
     unchained: tuple[str, ...] = ()
     links: tuple[float, ...] = ()  # [m]
+    margin: float = 0.0  # [m] walked links were judged within r_max - margin
 
     def to_message(self, src: str) -> Commit:
         return Commit(src, None, self.epoch, self.order, self.agent_link, self.complete,
-                      self.kept, self.unchained, self.links)
+                      self.kept, self.unchained, self.links, self.margin)
 
     @staticmethod
     def of(msg: Commit) -> Committed:
         return Committed(msg.epoch, msg.order, msg.agent_link, msg.complete, msg.kept,
-                         msg.unchained, msg.links)
+                         msg.unchained, msg.links, msg.margin)
 
     def same_chain(self, other: Committed | None) -> bool:
         """Equal as a chain to follow (the epoch aside)."""
@@ -189,7 +192,10 @@ class ElectionParams:
     antennas: tuple[str, ...]  # in the paper's index order: ties on distance go to the first
     agent: str | None
     r_max: Mapping[str, float]  # radio range per node [m]
-    margin: float = 0.0  # links chosen by a walk must be this much below r_max [m]
+    # Links chosen by a walk must be this much below r_max [m], as the supervisor's changes
+    # of chain; the run's first chain (no epoch persisted before, none committed) is walked
+    # at r_max, as the supervisor's first one: the start formed it (Section 3.1).
+    margin: float = 0.0
     stretch_margin: float = 1.0  # a chain link beyond r_max - this is reported [m]
     fresh: float = 1.0  # a neighbour heard longer ago than this is not in range [s]
     period: float = 1.0  # the base starts a round at least this often [s]

@@ -33,8 +33,9 @@ Invariants (checked after every event by manet_mesh.election.simnet.Checker):
 - I4 monotone commits: a node adopts a Commit iff its epoch exceeds the one it follows, so
   its committed epoch never decreases and duplicates change nothing (idempotent).
 - I5 connected chains: every link of a committed chain was judged by the node at its base
-  end from a fresh entry: within r_max - margin for a walked link, within r_max of both
-  ends for a kept one; the base rechecks the reported lengths before committing.
+  end from a fresh entry: within r_max - margin for a walked link (margin 0 only for the
+  run's first chain, as the supervisor's), within r_max of both ends for a kept one; the
+  base rechecks the reported lengths before committing.
 - I6 liveliness and timeouts only start rounds; they never decide what is committed (a
   stalled peer that looks dead can only cost a round).
 """
@@ -69,6 +70,7 @@ class _Round:
     phase: Phase = "persist"
     walk: tuple[tuple[str, ...], tuple[float, ...], tuple[AgentSeen, ...]] | None = None
     path: tuple[str, ...] = ()  # the previous chain being probed
+    margin: float = 0.0  # [m] the walk's margin (0 only for the run's first chain)
 
 
 class ElectionNode(NodeCore):
@@ -80,6 +82,7 @@ class ElectionNode(NodeCore):
         if role == "base" and name != params.base:
             raise ValueError(f"the base is {params.base!r}, not {name!r}")
         self.durable = persisted_epoch  # highest epoch the caller confirmed persisted
+        self._persisted_at_start = persisted_epoch  # 0: this is the run's first base
         self.round: _Round | None = None
         self._last_start = -math.inf  # [s]
         self._reason: str | None = "first round"  # a pending urgent trigger
@@ -119,7 +122,7 @@ class ElectionNode(NodeCore):
         r = self.round
         if r is not None and r.epoch == epoch and r.phase == "persist":
             r.phase = "walk"
-            self._walk_step(epoch, r.members, (), (), (), now, out)
+            self._walk_step(epoch, r.members, (), (), (), r.margin, now, out)
         return out
 
     # -- when rounds start and end ---------------------------------------------------------
@@ -172,7 +175,8 @@ class ElectionNode(NodeCore):
         epoch = self._next_epoch()
         self._advance(epoch, now, out)
         members = tuple(a for a in self.params.antennas if a in self.view.alive)
-        self.round = _Round(epoch, now, members)
+        first = self.committed is None and self._persisted_at_start == 0
+        self.round = _Round(epoch, now, members, margin=0.0 if first else self.params.margin)
         self._last_start, self._reason, self._soft = now, None, None
         out.effects.append(PersistEpoch(epoch))
         out.events.append(("round_started", f"epoch {epoch}: {reason}"))
@@ -212,7 +216,8 @@ class ElectionNode(NodeCore):
         r = self.round
         if self.role != "base" or r is None or r.phase != "walk":
             return
-        if not kn.walk_links_ok(self.params, chain, links) or not set(chain) <= set(r.members):
+        if not kn.walk_links_ok(self.params, chain, links, r.margin) or not set(chain) <= set(
+                r.members):
             self._abort("walk report with a link beyond range", out)
             return
         r.walk = (chain, links, agent)
@@ -243,7 +248,8 @@ class ElectionNode(NodeCore):
                 links: tuple[float, ...], complete: bool, kept: bool, reason: str,
                 out: Output, now: float) -> None:
         unchained = tuple(m for m in r.members if m not in order)
-        decision = Committed(r.epoch, order, link, complete, kept, unchained, links)
+        decision = Committed(r.epoch, order, link, complete, kept, unchained, links,
+                             0.0 if kept else r.margin)
         self.round = None
         self._pending.clear()
         if decision.same_chain(self.committed):

@@ -97,6 +97,9 @@ class Checker:
         if known is None and name != self.params.base:
             self.fail(f"I3: {name} adopted epoch {d.epoch} that the base never decided")
         if known is None:
+            if not d.kept and d.margin < self.params.margin and self.commits > 0:
+                self.fail(f"I5: epoch {d.epoch} changed the chain walked at margin "
+                          f"{d.margin} m, not {self.params.margin} m")
             self.by_epoch[d.epoch] = d
             self.commits += 1
             self._connected(d, pos())
@@ -109,7 +112,7 @@ class Checker:
             self.fail(f"I5: malformed decision {d}")
         for j, judged in enumerate(d.links):
             a, b = hops[j], hops[j + 1]
-            limit = min(r[a], r[b]) if d.kept else r[a] - p.margin
+            limit = min(r[a], r[b]) if d.kept else r[a] - d.margin
             true = math.dist(pos[a], pos[b])
             if judged > limit + 1e-9 or true > min(r[a], r[b]) + self.slack:
                 self.fail(f"I5: epoch {d.epoch} link {a}-{b} judged {judged:.2f} m, true "
