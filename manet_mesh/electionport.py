@@ -32,6 +32,10 @@ from manet_mesh.wire import Reject, SeqFilter
 if TYPE_CHECKING:
     from manet_mesh.noderun import NodeProcess
 
+# In real time the node waits at most this long for inbound traffic before it looks at the
+# election's timers again, so a hop's round trip is two link delays plus twice this [wall s].
+PUMP_WAIT = 0.01
+
 
 class ElectionPort:
     def __init__(self, proc: NodeProcess) -> None:
@@ -44,6 +48,7 @@ class ElectionPort:
         self.elected: Committed | None = None  # lockstep base: the decision of this step
         self.ticked_t = -math.inf  # sim time of the last tick [s]
         self.tick_pos = proc.node.pos  # own position then [m]
+        self.tick_alive: frozenset[str] = frozenset()  # the liveliness set then
         self.tick_poses: dict[str, tuple[float, float]] = {}  # everyone's, lockstep [m]
         self.node = self._new_node()
 
@@ -65,7 +70,12 @@ class ElectionPort:
             # lockstep: a round at every step, like the supervisor's decision per step
             period=sc.T if self.lockstep else 1.0,
             min_gap=0.0 if self.lockstep else sc.T,
-            resend=max(sc.T, 2.5 * hop), round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop),
+            # lockstep hands messages over once per step; in real time a hop's round trip
+            # is two link delays and the two ends' pump waits (the floor spares a loaded CPU
+            # needless resends)
+            resend=(max(sc.T, 2.5 * hop) if self.lockstep
+                    else max(0.1, 2.5 * hop + 2.0 * PUMP_WAIT * proc.cfg.speed)),
+            round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop),
             gossip_period=1.0)
         persisted = 0
         if proc.node.kind == "base" and self.epoch_file.exists():
@@ -132,15 +142,32 @@ class ElectionPort:
                     continue
             self.carry_out(self.node.on_message(e.msg, now), now)
 
+    def _alive(self) -> frozenset[str]:
+        proc = self.proc
+        return frozenset(n for n in proc.live if n in proc.roster) | {proc.cfg.name}
+
+    def between(self, now: float) -> None:
+        """Real time, between control steps: hand over what the link delivered, and tick
+        again at once when a timer is due or liveliness changed, so that a lost hop costs
+        `resend` and a lost member is acted on within the pump's wait, not at the next step.
+        The neighbour table stays that of the last step."""
+        if self.ticked_t == -math.inf:
+            return  # before the first control step: nothing to time yet
+        now = max(now, self.ticked_t)  # the protocol's clock never goes back
+        self.release(now)
+        if now + 1e-9 >= self.node.next_due() or self._alive() != self.tick_alive:
+            self.tick(now)
+
     def tick(self, now: float) -> None:
-        """One protocol tick with this step's neighbour table and liveliness set."""
+        """One protocol tick with the latest neighbour table and liveliness set."""
         proc = self.proc
         if not self.lockstep:
+            now = max(now, self.ticked_t)
             self.release(now)
         neighbours = {proc.names[j]: ElectionHeard(h.pos, h.t)
                       for j, h in proc.node.known.items()}
         self.ticked_t, self.tick_pos = now, proc.node.pos
-        alive = frozenset(n for n in proc.live if n in proc.roster) | {proc.cfg.name}
+        alive = self.tick_alive = self._alive()
         self.carry_out(self.node.on_tick(now, proc.node.pos, neighbours, alive), now)
         if self.lockstep:  # messages of this step that came early
             self.release(now)

@@ -32,7 +32,7 @@ import numpy as np
 
 from manet_mesh.clocks import run_lockstep, run_realtime
 from manet_mesh.control.policy import Tuning
-from manet_mesh.electionport import ElectionPort
+from manet_mesh.electionport import PUMP_WAIT, ElectionPort
 from manet_mesh.initial import initial_positions
 from manet_mesh.network.link import LinkModel, LinkParams
 from manet_mesh.network.radio import bridge_holds
@@ -108,7 +108,12 @@ class NodeProcess:
         self.election = ElectionPort(self) if cfg.chain == "election" else None
 
     def node_t(self) -> float:
-        return self.t
+        """Sim time now [s], for records of what happens between steps (receipts, losses,
+        commits): lockstep, the step's; real time, the wall clock's (never before the step in
+        progress), so that such records are not rounded down to the last step."""
+        if self.cfg.clock == "lockstep":
+            return self.t
+        return max(self.t, (time.time() - self.cfg.t0_wall) * self.cfg.speed)
 
     def next_order(self) -> int:
         """A tie-breaker for heaps: FIFO among equal release times."""
@@ -216,12 +221,12 @@ class NodeProcess:
         # Election messages are handed over when the link model delivers them, not at the
         # next control step (a round is 3n + 1 hops: one step per hop would take seconds).
         between = self.election is not None and self.cfg.clock == "realtime"
-        wait_cap = 0.01 if between else 0.2  # [wall s]
+        wait_cap = PUMP_WAIT if between else 0.2  # [wall s]
         while not self.stopping:
             if done is not None and done():
                 return
             if between and self.election is not None:
-                self.election.release((time.time() - self.cfg.t0_wall) * self.cfg.speed)
+                self.election.between((time.time() - self.cfg.t0_wall) * self.cfg.speed)
             left = until_wall - time.monotonic()
             try:
                 item = self.tr.inbox.get(timeout=max(0.0, min(left, wait_cap)))

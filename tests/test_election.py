@@ -122,6 +122,39 @@ def test_resends_until_acknowledged_and_bounded() -> None:
     assert not [m for m in out.messages if isinstance(m, Token)]
 
 
+def test_next_due_names_the_resend_and_nothing_fires_before_it() -> None:
+    p, pos = params(2, resend=0.1, gossip_period=1.0), line(2)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+
+    def tick(t: float) -> Output:
+        return a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t), frozenset(pos))
+
+    tick(0.0)
+    assert a1.next_due() == math.inf  # no hop pending, no chain to gossip
+    a1.on_message(_token(1), 0.02)
+    assert a1.next_due() == pytest.approx(0.12)
+    assert not tick(0.119).messages  # before it: nothing
+    out = tick(0.12)
+    assert [m.to for m in out.messages if isinstance(m, Token)] == ["antenna-2"]
+    assert a1.next_due() == pytest.approx(0.22)
+    a1.on_message(Ack("antenna-2", "antenna-1", 1, "token"), 0.15)
+    assert a1.next_due() == math.inf
+
+
+def test_next_due_at_the_base_follows_its_rounds() -> None:
+    p, pos = params(2, period=1.0, min_gap=0.2, round_timeout=1.5), line(2)
+    base = ElectionNode("base", "base", params=p)
+    assert base.next_due() == -math.inf  # never ticked: tick now
+    base.on_tick(0.0, pos["base"], table(pos, "base", 0.0), frozenset(pos))
+    assert base.round is not None and base.next_due() == pytest.approx(1.5)  # its timeout
+    net = net_for(pos, 2, period=1.0, min_gap=0.2)
+    net.run(0.5)
+    b = base_of(net)
+    assert b.round is None and b.committed is not None
+    assert b.next_due() == pytest.approx(min(b._last_start + 1.0, b._gossip_due))
+    assert b.next_due() > net.now  # nothing overdue between the ticks
+
+
 def test_knowledge_ignores_stale_entries_and_ties_go_to_the_lower_index() -> None:
     p = params(3, fresh=1.0)
     view = kn.View(10.0, (0.0, 0.0), {"antenna-1": Heard((3.0, 4.0), 9.0),

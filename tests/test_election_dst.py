@@ -8,6 +8,9 @@ is checked once faults stop: every node the base can reach agrees on one epoch w
 bounded time, and when the geometry allows a complete chain it is the greedy chain of
 Section 3.2 for the true positions.
 
+Odd seeds also tick each node the moment a timer of it is due (`SimNet(when_due=True)`),
+as the real-time port does between control steps.
+
 SWEEP_SEEDS seeds in CI (cheap: ~10 ms each); a hypothesis state machine explores orders no
 seed draws; planted bugs show the harness catches what it should.
 """
@@ -129,7 +132,7 @@ def run_case(seed: int, factory: Factory = default_factory, *,
     c = draw_case(seed)
     slack = 2 * 1.5 * (c.params.fresh + c.params.round_timeout) if c.vel else 1e-9
     net = SimNet(c.params, c.pos, seed=seed, faults=c.faults, velocities=c.vel,
-                 move_until=c.quiet, factory=factory)
+                 move_until=c.quiet, factory=factory, when_due=seed % 2 == 1)
     net.checker.slack = slack
     net.run(c.quiet)
     if not liveness:
@@ -220,6 +223,13 @@ class IgnoresRange(ElectionNode):
                          persisted_epoch=persisted_epoch)
 
 
+class DueAtOnce(ElectionNode):
+    """Says a timer is due right away, always: a port ticking when due would spin."""
+
+    def next_due(self) -> float:
+        return min(super().next_due(), 0.0)
+
+
 def bug(cls: type[ElectionNode]) -> Factory:
     def make(name: str, role: Role, params: ElectionParams, epoch: int) -> ElectionNode:
         return cls(name, role, params=params, persisted_epoch=epoch)
@@ -228,7 +238,7 @@ def bug(cls: type[ElectionNode]) -> Factory:
 
 @pytest.mark.parametrize(("cls", "rule"), [
     (AcceptsStaleCommit, "I4"), (ReusesEpoch, "I3"), (ForgetsPersistedEpoch, "I3"),
-    (SendsBeforePersisted, "I2"), (IgnoresRange, "I5")])
+    (SendsBeforePersisted, "I2"), (IgnoresRange, "I5"), (DueAtOnce, "I7")])
 def test_harness_catches_a_planted_bug(cls: type[ElectionNode], rule: str) -> None:
     for seed in range(3000):
         try:

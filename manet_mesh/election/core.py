@@ -98,6 +98,18 @@ class NodeCore:
         self._tick_rounds(now, out)
         return out
 
+    def next_due(self) -> float:
+        """The earliest time a timer of this node fires (a resend, the gossip, a round) [s].
+
+        A caller that ticks only at its control steps need not ask; one that can tick between
+        steps (real time) ticks again once `now` reaches this, so that a lost hop costs
+        `resend` and not `resend` rounded up to the next control step.
+        """
+        due = min((p.due for p in self._pending.values()), default=math.inf)
+        if self.committed is not None:
+            due = min(due, self._gossip_due)
+        return min(due, self._rounds_due())
+
     def on_message(self, msg: Message, now: float) -> Output:
         """A received message (possibly late, duplicated, or meant for another node)."""
         out = Output()
@@ -270,6 +282,10 @@ class NodeCore:
     # -- hooks the base implements --------------------------------------------------------------
     def _tick_rounds(self, now: float, out: Output) -> None:
         """Base: start, time out and retry rounds."""
+
+    def _rounds_due(self) -> float:
+        """Base: when `_tick_rounds` next has something to do [s]."""
+        return math.inf
 
     def _walk_done(self, chain: tuple[str, ...], links: tuple[float, ...],
                    agent: tuple[AgentSeen, ...], now: float, out: Output) -> None:

@@ -38,6 +38,8 @@ Invariants (checked after every event by manet_mesh.election.simnet.Checker):
   base rechecks the reported lengths before committing.
 - I6 liveliness and timeouts only start rounds; they never decide what is committed (a
   stalled peer that looks dead can only cost a round).
+- I7 timers: after any tick, `next_due()` lies in the future, so a caller that ticks when
+  it is due (the real-time port, between control steps) never spins.
 """
 
 from __future__ import annotations
@@ -163,13 +165,28 @@ class ElectionNode(NodeCore):
             return
         if self._first_tick is None:
             self._first_tick = now
-        if not self.view.table and now - self._first_tick < self.params.fresh:
+        if not self.view.table and now - self._first_tick < self.params.fresh - 1e-9:
             return  # start-up: give the neighbours' first poses a chance to arrive
         since = now - self._last_start
         if (since >= self.params.period - 1e-9
                 or (self._reason is not None and since >= self.params.min_gap - 1e-9)
                 or (self._soft is not None and since >= self.params.report_period - 1e-9)):
             self._start(now, self._reason or self._soft or "period", out)
+
+    def _rounds_due(self) -> float:
+        if self.role != "base":
+            return math.inf
+        r = self.round
+        if r is not None:
+            return r.start + self.params.round_timeout
+        if self._first_tick is None:
+            return -math.inf  # not ticked yet
+        due = self._last_start + self.params.period
+        if self._reason is not None:
+            due = min(due, self._last_start + self.params.min_gap)
+        if self._soft is not None:
+            due = min(due, self._last_start + self.params.report_period)
+        return max(due, self._first_tick + self.params.fresh) if not self.view.table else due
 
     def _start(self, now: float, reason: str, out: Output) -> None:
         epoch = self._next_epoch()

@@ -10,7 +10,10 @@ Model, in sim seconds and metres:
   the base sees a live node as dead (a stalled peer);
 - storage: a PersistEpoch effect is durable `persist_delay` later, then acknowledged; a
   restarted node is built with what is durable (the base's last persisted epoch);
-- time: one event heap; nodes tick every `tick`; equal times keep FIFO order.
+- time: one event heap; nodes tick every `tick`; equal times keep FIFO order; with
+  `when_due` a node also ticks as soon as its `next_due()` comes (its table unchanged), as
+  the real-time port does between control steps.  After any tick `next_due()` must lie in
+  the future (I7; else a port that ticks when due would spin).
 `Checker` tests the invariants of protocol.py after every event and raises `InvariantError`.
 `manual=True` keeps sent messages in `inflight` for a test to deliver, drop or duplicate.
 """
@@ -36,7 +39,7 @@ from manet_mesh.election.messages import (
 from manet_mesh.election.protocol import ElectionNode
 
 Factory = Callable[[str, Role, ElectionParams, int], ElectionNode]
-_DELIVER, _PERSIST, _TICK, _CRASH, _RESTART = range(5)
+_DELIVER, _PERSIST, _TICK, _CRASH, _RESTART, _DUE = range(6)
 
 
 class InvariantError(AssertionError):
@@ -126,10 +129,13 @@ class SimNet:
                  faults: Faults | None = None, tick: float = 0.1, detect: float = 0.2,
                  velocities: Mapping[str, Vec] | None = None, move_until: float = 0.0,
                  factory: Factory = default_factory, manual: bool = False,
-                 checker: Checker | None = None, max_events: int = 200_000) -> None:
+                 checker: Checker | None = None, max_events: int = 200_000,
+                 when_due: bool = False) -> None:
         self.params, self.rng = params, random.Random(seed)
         self.faults = faults or Faults()
         self.tick, self.detect, self.manual = tick, detect, manual
+        self.when_due = when_due
+        self._due: dict[str, float] = {}  # when_due: the node's scheduled timer tick [s]
         self.start = dict(positions)
         self.vel = dict(velocities or {})
         self.move_until = move_until  # [s] motion stops here
@@ -206,6 +212,8 @@ class SimNet:
                 self._push(t + self.tick, _TICK, None)
                 if stop is not None and stop():
                     return
+            elif kind == _DUE:
+                self._tick_due(str(payload), t)
             elif kind == _CRASH:
                 self.crash(str(payload))
             else:
@@ -233,6 +241,30 @@ class SimNet:
             node = self.nodes[n]
             if node is not None:
                 self.handle(n, node.on_tick(t, pos[n], self.tables[n], alive))
+                self._after_tick(n, node, t)
+
+    def _after_tick(self, name: str, node: ElectionNode, t: float) -> None:
+        if node.next_due() <= t + 1e-9:  # the timers act at due - 1e-9
+            raise InvariantError(f"I7 {name} at t = {t:.3f}: next_due() = "
+                                 f"{node.next_due()} is not after the tick that just ran")
+
+    def _schedule_due(self, name: str, node: ElectionNode) -> None:
+        due = node.next_due()
+        if due < self._due.get(name, math.inf) - 1e-12 and math.isfinite(due):
+            self._due[name] = max(due, self.now)
+            self._push(self._due[name], _DUE, name)
+
+    def _tick_due(self, name: str, t: float) -> None:
+        if self._due.get(name) != t:
+            return  # superseded by an earlier one, or the node crashed since
+        del self._due[name]
+        node = self.nodes[name]
+        if node is None or t + 1e-9 < node.next_due():
+            if node is not None:
+                self._schedule_due(name, node)
+            return
+        self.handle(name, node.on_tick(t, self.pos(name, t), self.tables[name], self.alive(t)))
+        self._after_tick(name, node, t)
 
     def deliver(self, dst: str, msg: Message) -> None:
         node = self.nodes[dst]
@@ -258,6 +290,8 @@ class SimNet:
         for msg in out.messages:
             self.checker.sent(name, msg, self.storage[name])
             self.radio(name, msg)
+        if self.when_due:
+            self._schedule_due(name, node)
 
     def persist(self, name: str, inc: int, epoch: int) -> None:
         if self.inc[name] != inc or self.nodes[name] is None:
@@ -290,6 +324,7 @@ class SimNet:
     def crash(self, name: str) -> None:
         if self.nodes[name] is not None:
             self.nodes[name] = None
+            self._due.pop(name, None)
             self.down_at[name] = self.now
             self.tables[name] = {}
 
