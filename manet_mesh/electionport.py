@@ -158,6 +158,12 @@ class ElectionPort:
         if now + 1e-9 >= self.node.next_due() or self._alive() != self.tick_alive:
             self.tick(now)
 
+    def next_wake(self) -> float:
+        """Real time: when `between` next has work, a delivery or a timer [sim s]."""
+        if self.ticked_t == -math.inf:
+            return math.inf
+        return min(self.pending[0][0] if self.pending else math.inf, self.node.next_due())
+
     def tick(self, now: float) -> None:
         """One protocol tick with the latest neighbour table and liveliness set."""
         proc = self.proc

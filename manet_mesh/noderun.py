@@ -225,11 +225,14 @@ class NodeProcess:
         while not self.stopping:
             if done is not None and done():
                 return
-            if between and self.election is not None:
-                self.election.between((time.time() - self.cfg.t0_wall) * self.cfg.speed)
             left = until_wall - time.monotonic()
+            wait = min(left, wait_cap)
+            if between and self.election is not None:  # and wake for its next delivery or timer
+                self.election.between((time.time() - self.cfg.t0_wall) * self.cfg.speed)
+                wake = self.cfg.t0_wall + self.election.next_wake() / self.cfg.speed
+                wait = min(wait, wake - time.time())
             try:
-                item = self.tr.inbox.get(timeout=max(0.0, min(left, wait_cap)))
+                item = self.tr.inbox.get(timeout=max(0.0, wait))
             except queue.Empty:
                 if left <= 0:
                     return

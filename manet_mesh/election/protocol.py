@@ -16,6 +16,8 @@ A round of epoch e (docs/election.md has the sequence diagram):
 4. else, if a previous chain exists, a Probe walks it (lost members dropped) and each node
    judges its next link; the kept chain is committed if every link holds (the paper keeps
    k(t_k-1)), else the partial walk (the kept chain is broken; un-chained members listed);
+   a round started by a loss or a broken link sends its Probe beside the walk, so that a
+   partial walk costs no second pass (the decision is the same; only its time differs);
 5. the agent's link is the chained antenna closest to it (step 4); a decision equal to the
    chain in force is not committed again (the epoch is spent, nothing changes);
 6. a Commit is flooded: every node adopting it broadcasts it once, and repeats its latest
@@ -73,6 +75,9 @@ class _Round:
     walk: tuple[tuple[str, ...], tuple[float, ...], tuple[AgentSeen, ...]] | None = None
     path: tuple[str, ...] = ()  # the previous chain being probed
     margin: float = 0.0  # [m] the walk's margin (0 only for the run's first chain)
+    urgent: bool = False  # started by a loss or a broken link: probe beside the walk
+    probing: bool = False  # a Probe of `path` is out
+    probed: Report | None = None  # its report, when it came before the walk's
 
 
 class ElectionNode(NodeCore):
@@ -124,6 +129,8 @@ class ElectionNode(NodeCore):
         r = self.round
         if r is not None and r.epoch == epoch and r.phase == "persist":
             r.phase = "walk"
+            if r.urgent:  # the walk may well come back partial: have the probe's answer
+                self._start_probe(r, self._probe_path(r), now, out)
             self._walk_step(epoch, r.members, (), (), (), r.margin, now, out)
         return out
 
@@ -193,7 +200,8 @@ class ElectionNode(NodeCore):
         self._advance(epoch, now, out)
         members = tuple(a for a in self.params.antennas if a in self.view.alive)
         first = self.committed is None and self._persisted_at_start == 0
-        self.round = _Round(epoch, now, members, margin=0.0 if first else self.params.margin)
+        self.round = _Round(epoch, now, members, margin=0.0 if first else self.params.margin,
+                            urgent=self._reason is not None)
         self._last_start, self._reason, self._soft = now, None, None
         out.effects.append(PersistEpoch(epoch))
         out.events.append(("round_started", f"epoch {epoch}: {reason}"))
@@ -215,11 +223,17 @@ class ElectionNode(NodeCore):
     # -- decisions ---------------------------------------------------------------------------
     def _report_at_base(self, msg: Report, now: float, out: Output) -> None:
         r = self.round
-        if r is None or msg.epoch != r.epoch or msg.stage != r.phase:
-            return  # a round this incarnation did not start, or a phase already decided
-        if msg.stage == "walk":
+        if r is None or msg.epoch != r.epoch:
+            return  # a round this incarnation did not start, or one already decided
+        if msg.stage == "walk" and r.phase == "walk":
             self._walk_done(msg.route, msg.links, msg.agent, now, out)
-        elif not msg.ok or not kn.kept_links_ok(self.params, msg.route, msg.links):
+        elif msg.stage == "probe" and r.phase == "probe":
+            self._probe_done(r, msg, now, out)
+        elif msg.stage == "probe" and r.phase == "walk" and r.probing:
+            r.probed = msg  # judged once the walk is back, and only if it is partial
+
+    def _probe_done(self, r: _Round, msg: Report, now: float, out: Output) -> None:
+        if not msg.ok or not kn.kept_links_ok(self.params, msg.route, msg.links):
             self._decide_walk(r, "previous chain broken: partial chain", now, out)
         elif msg.route != r.path:
             self._abort("probe report of another path", out)
@@ -227,6 +241,22 @@ class ElectionNode(NodeCore):
             prev = self.committed.agent_link if self.committed is not None else None
             link = kn.choose_agent_link(msg.agent, r.path, prev, self.rank)
             self._commit(r, r.path, link, msg.links, False, True, "kept previous", out, now)
+
+    def _probe_path(self, r: _Round) -> tuple[str, ...]:
+        prev = self.committed.order if self.committed is not None else ()
+        return tuple(a for a in prev if a in r.members)  # lost antennas leave the chain
+
+    def _start_probe(self, r: _Round, path: tuple[str, ...], now: float, out: Output) -> bool:
+        """Send a Probe down `path`, the previous chain; False if it is empty or its first
+        link does not hold."""
+        if not path:
+            return False
+        d = kn.distance_to(self.params, self.view, path[0], now)
+        if not kn.link_holds(self.params, self.name, path[0], d) or d is None:
+            return False
+        r.path, r.probing = path, True
+        self._send(Probe(self.name, path[0], r.epoch, path, (d,), ()), now, out)
+        return True
 
     def _walk_done(self, chain: tuple[str, ...], links: tuple[float, ...],
                    agent: tuple[AgentSeen, ...], now: float, out: Output) -> None:
@@ -241,17 +271,18 @@ class ElectionNode(NodeCore):
         if set(chain) == set(r.members):
             self._decide_walk(r, "greedy chain of every antenna", now, out)
             return
-        prev = self.committed.order if self.committed is not None else ()
-        path = tuple(a for a in prev if a in r.members)  # lost antennas leave the chain
+        if r.probing:  # sent beside the walk: judge its answer, or wait for it
+            r.phase = "probe"
+            if r.probed is not None:
+                self._probe_done(r, r.probed, now, out)
+            return
+        path = self._probe_path(r)
         if not path:
             self._decide_walk(r, "no previous chain: partial chain", now, out)
-            return
-        d = kn.distance_to(self.params, self.view, path[0], now)
-        if not kn.link_holds(self.params, self.name, path[0], d) or d is None:
+        elif not self._start_probe(r, path, now, out):
             self._decide_walk(r, "previous chain broken: partial chain", now, out)
-            return
-        r.phase, r.path = "probe", path
-        self._send(Probe(self.name, path[0], r.epoch, path, (d,), ()), now, out)
+        else:
+            r.phase = "probe"
 
     def _decide_walk(self, r: _Round, reason: str, now: float, out: Output) -> None:
         assert r.walk is not None
