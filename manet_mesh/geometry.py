@@ -107,7 +107,9 @@ def moves_cross_segments(
     rr = r_len**2
     with np.errstate(invalid="ignore", divide="ignore"):
         t0 = np.einsum("...k,...k->...", qp, r) / rr
-        t1 = t0 + np.einsum("...k,...k->...", s, r) / rr
+        # from the wall's far end itself, not t0 + s.r / rr: the sum rounds (3,3)->(3,0)
+        # against (3,-4)-(3,0) to 1 + 2e-16, missing the shared endpoint
+        t1 = np.einsum("...k,...k->...", qp + s, r) / rr
     overlap = collinear & (np.maximum(t0, t1) >= 0) & (np.minimum(t0, t1) <= 1)
     # A node that did not move crosses nothing unless it sits on the wall.
     still = (r_len == 0) & (point_segment_distances(p.reshape(-1, 2), segs.reshape(-1, 4))

@@ -103,6 +103,7 @@ def test_distances_shapes_and_single_point() -> None:
         ((0, 0, 10, 0), (5, 0, 15, 0), True),  # collinear, overlapping
         ((0, 0, 10, 0), (2, 0, 3, 0), True),  # collinear, contained
         ((0, 0, 10, 0), (11, 0, 15, 0), False),  # collinear, disjoint
+        ((3, 3, 3, 0), (3, -4, 3, 0), True),  # collinear, end to end (found by hypothesis)
         ((0, 0, 10, 10), (11, 11, 12, 12), False),  # collinear diagonal, disjoint
         ((0, 0, 1, 1), (3, 0, 0, 3), False),  # would cross only if p were longer
         ((5, 0, 5, 0), (0, 0, 10, 0), True),  # a point on the segment
