@@ -39,7 +39,10 @@ def test_kill_9_mid_chain_antenna_new_epoch_within_2_s(tmp_path: Path) -> None:
     after = [c for c in _chains(base_log) if float(c["t"]) >= t_kill - 0.3]
     without = [c for c in after if victim not in c["order"]]
     assert without, f"no epoch without {victim} after the kill"
-    assert float(without[0]["t"]) - t_kill <= 2.0, (without[0], t_kill)
+    around = [(round(float(e["t"]), 3), e["kind"], e["detail"])
+              for e in read_node_log(base_log, []).events
+              if t_kill - 1.0 <= float(e["t"]) <= float(without[0]["t"]) + 0.1]
+    assert float(without[0]["t"]) - t_kill <= 2.0, (without[0], t_kill, around)
     merged = read_run(tmp_path)
     epochs = [int(c["epoch"]) for c in merged.chains]
     assert epochs == sorted(set(epochs)), epochs  # strictly increasing

@@ -94,14 +94,18 @@ def test_merge_of_three_node_logs_is_a_valid_run(tmp_path: Path) -> None:
     np.testing.assert_array_equal(run.pos, trajectory())
     assert [(c["t"], c["epoch"]) for c in run.chains] == [(0.0, 0), (3.0, 1)]  # the base's
     assert [(e["t"], e["node"], e["kind"]) for e in run.events] == [
-        (1.5, "base", "note"), (3.0, "antenna-1", "note"), (4.5, "agent", "note"),
+        (1.5, "base", "note"), (3.0, "antenna-1", "note"),
+        (3.3, "base", "chain_epoch_not_rising"), (4.5, "agent", "note"),
         (6.0, "agent", "goal_reached"), (29 * T, "antenna-1", "node_lost")]
+    dropped = next(e for e in run.events if e["kind"] == "chain_epoch_not_rising")
+    assert dropped["detail"] == "epoch 1 (['antenna-1']) after epoch 1: left out of /chain"
     assert run.topics["/scene"] == 10  # every round(1 / T) = 3 steps, as in `manet-mesh sim`
     assert run.metadata["run_id"] == "run-1" and run.metadata["scenario"] == "trio"
     assert not any("/rx" in topic or "/used" in topic for topic in run.topics)
     report_check = check_run(run)
     failed = [c.name for c in report_check.checks if not c.passed and not c.informational]
-    # merge keeps one record of the base's repeated epoch 1; check reads the node logs
+    # merge keeps one record of the base's repeated epoch 1 (and says so in an event); check
+    # reads the node logs
     assert failed == ["chain epochs"], report_check.format()
     assert "base: epoch 1 after 1" in report_check.get("chain epochs").detail
 

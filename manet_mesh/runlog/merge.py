@@ -120,15 +120,23 @@ def _scenario(logs: list[NodeLog]) -> dict[str, Any]:
     return log.scenario
 
 
-def _chains(logs: list[NodeLog]) -> list[dict[str, Any]]:
-    """The base's chain records (the agent's without a base log), epochs strictly rising."""
+def _chains(logs: list[NodeLog]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The base's chain records (the agent's without a base log), epochs strictly rising,
+    and an event for each record left out because its epoch did not rise (a bug or a base
+    that reused epochs: `check` fails such a run from the node logs; the event says where)."""
     source = [g for g in logs if g.name == "base"] or [g for g in logs if g.name == "agent"]
     out: list[dict[str, Any]] = []
+    dropped: list[dict[str, Any]] = []
     for log in source:
         for rec in log.leaf("chain"):
             if not out or int(rec["epoch"]) > int(out[-1]["epoch"]):
                 out.append(rec)
-    return out
+            else:
+                dropped.append({
+                    "t": float(rec["t"]), "node": log.name, "kind": "chain_epoch_not_rising",
+                    "detail": f"epoch {rec['epoch']} ({list(rec['order'])}) after epoch "
+                              f"{out[-1]['epoch']}: left out of /chain"})
+    return out, dropped
 
 
 def _events(
@@ -240,8 +248,8 @@ def merge_run(
     last_step: dict[str, int] = {}
     for (step, col), rec in sorted(states.items()):
         last_t[names[col]], last_step[names[col]] = float(rec["t"]), step
-    chains = _chains(logs)
-    extra = list(extra_events)
+    chains, not_rising = _chains(logs)
+    extra = [*extra_events, *not_rising]
     events = _events(logs, extra, last_t)
     # Nodes that ran to the end stop a step apart in real time (each sees the end of the run
     # at its own phase): keep the steps every one of them reported, so the last sample is not
