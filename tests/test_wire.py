@@ -534,8 +534,8 @@ def mutated_envelopes(draw: st.DrawFn) -> dict[str, Any]:
 
 @given(mutated_envelopes())
 def test_fast_decode_path_agrees_with_reference(env: dict[str, Any]) -> None:
-    reference, reason, _ = wire._parse(env, KNOWN, MAX_NODES)
-    fast = wire._fast(env, KNOWN, MAX_NODES)
+    reference, reason, _ = wire.validate._parse(env, KNOWN, MAX_NODES)
+    fast = wire.fastpath._fast(env, KNOWN, MAX_NODES)
     if fast is not None:
         assert fast == reference, reason
         assert type(fast) is type(reference)
@@ -552,19 +552,20 @@ def test_fast_decode_path_agrees_with_reference(env: dict[str, Any]) -> None:
 
 @given(mutated_envelopes())
 def test_fast_encode_path_agrees_with_reference(env: dict[str, Any]) -> None:
-    reference, _, _ = wire._parse(env, None, None)
+    reference, _, _ = wire.validate._parse(env, None, None)
     if reference is None:
         return
-    assert wire._fast_envelope(reference) in (None, wire._checked_envelope(reference))
+    checked = wire.codec._checked_envelope(reference)
+    assert wire.fastpath._fast_envelope(reference) in (None, checked)
     assert dec(encode(reference)) == reference or reference.src not in KNOWN
 
 
 def test_fast_constructors_equal_the_dataclass_ones() -> None:
     p = pose(done_at=3.0)
-    assert wire._new_pose(*_fields(p).values()) == p
+    assert wire.messages._new_pose(*_fields(p).values()) == p
     c = chain()
-    assert wire._new_chain(*_fields(c).values()) == c
-    assert hash(wire._new_pose(*_fields(p).values())) == hash(p)
+    assert wire.messages._new_chain(*_fields(c).values()) == c
+    assert hash(wire.messages._new_pose(*_fields(p).values())) == hash(p)
 
 
 # -- SeqFilter -------------------------------------------------------------------------------
