@@ -88,8 +88,18 @@ def _launch(args: argparse.Namespace) -> int:
               "within one step: it needs --loss 0 and T_c + jitter < T; use --clock realtime "
               "for a lossy or slow radio, or --chain supervisor", file=sys.stderr)
         return EXIT_BAD_INPUT
+    try:  # scheduled faults: refused before any process starts, naming the option
+        from manet_mesh.faults import parse_fault, validate
+
+        faults = tuple([parse_fault("kill", k) for k in args.kill or []]
+                       + [parse_fault("pause", k) for k in args.pause or []])
+        validate(faults, [n.name for n in sc.nodes], clock=args.clock,
+                 duration=args.duration if args.duration is not None else sc.duration)
+    except ValueError as exc:
+        print(f"manet-mesh launch: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration,
-                         chain=args.chain)
+                         chain=args.chain, faults=faults)
     status, la = run_launch(sc, out, opts)
     if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
         print("manet-mesh launch: no node log was written", file=sys.stderr)
@@ -150,6 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_options(p)
     p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
     p.add_argument("--config", help="launch config: a name in deploy/ or a TOML path")
+    p.add_argument("--kill", action="append", metavar="NAME@T",
+                   help="SIGKILL node NAME at sim time T [s] (repeatable)")
+    p.add_argument("--pause", action="append", metavar="NAME@T+D",
+                   help="SIGSTOP node NAME at sim time T, SIGCONT D sim seconds later: a "
+                        "stalled peer (real time only; repeatable)")
     p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_launch)

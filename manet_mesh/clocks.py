@@ -9,7 +9,10 @@
   poses of step k, and the base runs that step's round to its end before it publishes the
   step marker (a ChainMsg) that makes the decision apply at step k+1 everywhere.
 - realtime: each node wakes every T / speed wall seconds at its own phase and uses what has
-  arrived; a message is heard at sim time t_send + delay.
+  arrived; a message is heard at sim time t_send + delay.  A node that wakes a whole step or
+  more late (it was paused, or starved of CPU) does not replay the steps it missed, as a
+  real controller would not: it logs them held still (the robot stood while nothing drove
+  it), says so in a `steps_skipped` event, and goes on from the current step.
 """
 
 from __future__ import annotations
@@ -139,6 +142,14 @@ def run_realtime(proc: NodeProcess) -> None:
         wake = proc.cfg.t0_wall + t / proc.cfg.speed
         proc.pump(time.monotonic() + max(0.0, wake - time.time()))
         late = time.time() - wake
+        if late >= period and k > 0:
+            missed = int(late / period)  # whole steps behind [1]
+            _hold_through(proc, k, missed, phase)
+            k += missed
+            t = k * sc.T + phase
+            if t > proc.duration:
+                return
+            late -= missed * period
         proc.t = t
         proc.release(t)
         agent = proc.latest.get("agent")
@@ -158,3 +169,14 @@ def run_realtime(proc: NodeProcess) -> None:
         proc.control(k, t, late > period / 2)
         proc.log.maybe_flush(time.time())
         k += 1
+
+
+def _hold_through(proc: NodeProcess, k: int, missed: int, phase: float) -> None:
+    """Steps k .. k + missed - 1 were not run in time: log them held still, not replayed."""
+    sc, nd = proc.cfg.scenario, proc.node
+    for j in range(k, k + missed):
+        proc.log.state(j * sc.T + phase, j, nd.name, nd.kind, nd.pos, (0.0, 0.0), ())
+    nd.vel = (0.0, 0.0)
+    proc.log.event(k * sc.T + phase, proc.cfg.name, "steps_skipped",
+                   f"woke {missed * sc.T:.2f} s of sim time late: steps {k}..{k + missed - 1} "
+                   "held still, not replayed")

@@ -25,6 +25,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from manet_mesh.faults import Action, Fault, FaultSchedule
 from manet_mesh.network.link import LinkParams
 from manet_mesh.scenario import Scenario
 
@@ -40,6 +41,7 @@ class LaunchOptions:
     startup_timeout: float = 120.0  # [wall s]
     chain: str = "election"  # "election" | "supervisor"
     progress: bool = True
+    faults: tuple[Fault, ...] = ()  # validated against the scenario (faults.validate)
 
 
 @dataclass
@@ -77,6 +79,7 @@ class Launcher:
         self.pgid: int | None = None
         self.events: list[dict[str, Any]] = []
         self.interrupted = False
+        self.t0_wall = 0.0  # realtime: wall time of sim t = 0 [s]
 
     def _argv(self, name: str, t0: float) -> list[str]:
         o, lk = self.opts, self.opts.link
@@ -105,6 +108,7 @@ class Launcher:
         # (imports alone take ~1.5 s of CPU per process on 2 cores).
         t0 = time.time() + (10.0 + 1.0 * len(self.sc.nodes) if self.opts.clock == "realtime"
                             else 0.0)
+        self.t0_wall = t0
         with (self.out / "run.json").open("w") as fh:
             json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
                        "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
@@ -144,11 +148,25 @@ class Launcher:
                           file=sys.stderr)
         return running
 
+    def inject(self, action: Action, t: float) -> None:
+        """Send a scheduled fault's signal to its node, by PID, and record it at sim `t`."""
+        child = next(c for c in self.children if c.name == action.node)
+        detail = action.detail
+        if child.proc.poll() is not None:
+            detail += f"; not sent: the process had already ended ({child.proc.returncode})"
+        else:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child.proc.pid, action.signal)
+        self.events.append({"t": t, "node": action.node, "kind": action.kind, "detail": detail})
+        print(f"launch: t={t:.1f} s {action.node}: {detail}", file=sys.stderr)
+
     def stop(self) -> None:
-        """End the whole group: SIGTERM, then SIGKILL what is left after GRACE seconds."""
+        """End the whole group: SIGTERM, then SIGKILL what is left after GRACE seconds (a
+        paused node is resumed first, so that it can end cleanly too)."""
         if self.pgid is None:
             return
         with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.pgid, signal.SIGCONT)
             os.killpg(self.pgid, signal.SIGTERM)
         deadline = time.monotonic() + GRACE
         for c in self.children:
@@ -175,9 +193,18 @@ def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int,
     status = 0
     try:
         la.start()
-        with Monitor(la.run_id, la.hub, scenario, enabled=opts.progress) as mon:
+        faults = FaultSchedule(opts.faults)
+        lockstep = opts.clock == "lockstep"
+        # lockstep has no wall clock of sim time: the faults go by the poses the monitor hears
+        with Monitor(la.run_id, la.hub, scenario, enabled=opts.progress or (
+                lockstep and faults.pending > 0), show=opts.progress) as mon:
             while la.poll():
-                mon.update(timeout=0.5)
+                mon.update(timeout=0.02 if faults.pending else 0.5)  # [wall s]
+                if faults.pending:
+                    t = (mon.sim_time() if lockstep
+                         else (time.time() - la.t0_wall) * opts.speed)  # [sim s]
+                    for action in faults.due(t):
+                        la.inject(action, t)
             mon.finish()
     except KeyboardInterrupt:
         la.interrupted = True

@@ -24,10 +24,12 @@ from manet_mesh.wire import ChainMsg, Pose, Reject, decode
 
 
 class Monitor:
-    def __init__(self, run_id: str, hub: str, scenario: Scenario, *, enabled: bool) -> None:
+    def __init__(self, run_id: str, hub: str, scenario: Scenario, *, enabled: bool,
+                 show: bool = True) -> None:
         self.sc = scenario
         self.names = [n.name for n in scenario.nodes]
-        self.enabled = enabled
+        self.enabled = enabled  # listen to the swarm
+        self.show = show  # ... and print the progress line
         self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12], listen="tcp/127.0.0.1:0",
                             connect=[hub], member=False)
         self.poses: dict[str, Pose] = {}
@@ -78,13 +80,17 @@ class Monitor:
                 if member is not None:
                     (self.live.add if item.kind == "alive" else self.live.discard)(member[0])
         now = time.monotonic()
-        if now - self.last_print >= (0.5 if self.tty else 5.0):
+        if self.show and now - self.last_print >= (0.5 if self.tty else 5.0):
             self.last_print = now
             self._print()
 
+    def sim_time(self) -> float:
+        """The latest sim time any node has published a pose for [s]."""
+        return max((p.t_send for p in self.poses.values()), default=0.0)
+
     def line(self) -> str:
         agent = self.poses.get("agent")
-        t = max((p.t_send for p in self.poses.values()), default=0.0)
+        t = self.sim_time()
         goal = self.sc.agent.route[-1].pos
         dist = f"{math.dist(agent.pos, goal):6.1f} m" if agent else "     ? m"
         bridge = "?"
@@ -107,7 +113,7 @@ class Monitor:
         sys.stderr.flush()
 
     def finish(self) -> None:
-        if self.enabled:
+        if self.enabled and self.show:
             self._print()
             if self.tty:
                 sys.stderr.write("\n")

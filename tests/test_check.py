@@ -205,3 +205,17 @@ def test_bridge_series_equals_bridge_holds(tmp_path: Path) -> None:
     got = bridge_series(run)
     assert got.tolist() == expected
     assert 20 < sum(expected) < 180  # both outcomes exercised
+
+
+def test_an_antenna_that_stopped_reporting_is_left_out_of_the_base_reach(tmp_path: Path) -> None:
+    pos = good_positions()
+    pos[10:, 3] = np.nan  # antenna-3 killed at step 10: no more state records
+    still = np.zeros_like(pos)  # velocities do not matter here
+    reach = check_run(write(tmp_path / "lost", pos, still)).get("antennas reach the base")
+    assert reach.passed and "20 samples leave out an antenna" in reach.detail, reach.detail
+    pos[12:, 2, 1] = 30.0  # antenna-2, still reporting, drifts out of antenna-1's range
+    reach = check_run(write(tmp_path / "cut", pos, still)).get("antennas reach the base")
+    assert not reach.passed and "first at t=3.60 s" in reach.detail, reach.detail
+    pos[20:, 0] = np.nan  # and without the base nothing can be said: fail
+    reach = check_run(write(tmp_path / "nobase", pos, still)).get("antennas reach the base")
+    assert not reach.passed

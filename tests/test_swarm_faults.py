@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
 
 
@@ -123,3 +124,39 @@ def test_sigterm_to_the_launcher_stops_the_run(tmp_path: Path, sig: signal.Signa
         assert proc.returncode != 0
         pids = pids_of(tmp_path)
         wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
+
+
+def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
+    """`--kill` and `--pause` by the launcher: signals at the given sim times, events saying
+    so, the paused antenna seen lost by the base and back in a round, no catch-up replay."""
+    with launched(tmp_path, "--clock", "realtime", "--speed", "4", "--tc", "0.05",
+                  "--duration", "45", "--kill", "antenna-4@12",
+                  "--pause", "antenna-2@16+12") as proc:
+        out, _ = proc.communicate(timeout=300)
+        text = out.decode(errors="replace")
+        assert proc.returncode == 0, text[-3000:]
+    assert not [n for n, p in pids_of(tmp_path).items() if alive(p)]
+    run = read_run(tmp_path)
+    faults = [(e["node"], e["kind"], float(e["t"])) for e in run.events
+              if e["kind"] in ("fault_injected", "fault_ended")]
+    assert [f[:2] for f in faults] == [("antenna-4", "fault_injected"),
+                                       ("antenna-2", "fault_injected"),
+                                       ("antenna-2", "fault_ended")], faults
+    for (_, _, t), at in zip(faults, (12.0, 16.0, 28.0), strict=True):
+        assert at <= t <= at + 1.0, faults  # the launcher polls every 20 ms wall
+    assert [e["node"] for e in run.events if e["kind"] == "node_lost"] == ["antenna-4"]
+    base = read_node_log(tmp_path / "nodes" / "base.mcap", [])
+    lost = [float(e["t"]) for e in base.events
+            if e["kind"] == "peer_lost" and e["detail"].startswith("antenna-2 ")]
+    assert lost and 16.0 < lost[0] < 28.5, lost  # the lease ran out during the pause
+    back = [float(e["t"]) for e in base.events
+            if e["kind"] == "round_started" and "joined antenna-2" in e["detail"]]
+    assert back and back[0] > lost[0], back  # its token came back: a round with it
+    a2 = read_node_log(tmp_path / "nodes" / "antenna-2.mcap", ["state"])
+    skipped = [e for e in a2.events if e["kind"] == "steps_skipped"]
+    assert len(skipped) == 1 and 16.0 <= float(skipped[0]["t"]) <= 17.5, skipped
+    held = {tuple(r["pos"]) for r in a2.leaf("state") if 16.5 < float(r["t"]) < 27.5}
+    assert len(held) == 1, held  # paused: it stood still, and was not replayed after
+    steps = [int(r["step"]) for r in a2.leaf("state")]
+    assert steps == list(range(steps[0], steps[-1] + 1))  # every step logged, once
+    assert float(a2.leaf("state")[-1]["t"]) > 40.0  # and it ran to the end

@@ -116,10 +116,23 @@ def bridge_series(run: RunData) -> NDArray[np.bool_]:
 
 
 def antennas_reach_base(run: RunData) -> NDArray[np.bool_]:
-    """(S,) every antenna and the base reach each other both ways without the agent."""
+    """(S,) every antenna and the base reach each other both ways without the agent.
+
+    An antenna with no position at a sample (it stopped reporting: killed, or its log cut)
+    is left out of that sample: the swarm can only be asked to keep the living connected.
+    A sample without the base fails.
+    """
     cols = np.arange(run.pos.shape[1] - 1)
     reach = reach_series(run, cols)
-    return np.asarray((reach[:, 0, :] & reach[:, :, 0]).all(axis=1))
+    heard = np.asarray(np.isfinite(run.pos[:, cols, :]).all(axis=2))  # (S, n+1)
+    both = reach[:, 0, :] & reach[:, :, 0]
+    return np.asarray((both | ~heard).all(axis=1) & heard[:, 0])
+
+
+def silent_antennas(run: RunData) -> NDArray[np.int_]:
+    """(S,) how many antennas have no position at each sample."""
+    cols = np.arange(1, run.pos.shape[1] - 1)
+    return np.asarray((~np.isfinite(run.pos[:, cols, :]).all(axis=2)).sum(axis=1))
 
 
 def chain_link_lengths(run: RunData) -> tuple[FloatArray, list[str]]:
@@ -226,8 +239,12 @@ def _check_complete(run: RunData) -> Check:
 def _check_antenna_chain(run: RunData) -> Check:
     name = "antennas reach the base"
     ok = antennas_reach_base(run)
+    silent = int((silent_antennas(run) > 0).sum())
+    note = (f" ({silent} samples leave out an antenna that was no longer reporting)"
+            if silent else "")
     if ok.all():
-        return Check(name, True, f"every antenna connected to the base at all {ok.size} samples")
+        return Check(name, True, f"every antenna connected to the base at all {ok.size} "
+                                 f"samples{note}")
     first = int(np.argmax(~ok))
     return Check(name, False, f"an antenna was cut off from the base at {int((~ok).sum())} "
                               f"samples, first at {_at(run, first)}", t_worst=float(run.t[first]))
