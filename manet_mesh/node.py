@@ -75,7 +75,8 @@ class Node:
         self.kind: Literal["base", "antenna", "agent"] = spec.kind
         self.v_max = spec.v_max
         self.agent_index = len(self.scenario.nodes) - 1
-        self.limits = {i: Limits(n.d_max, n.d_min) for i, n in enumerate(self.scenario.nodes)}
+        self.limits = {i: Limits(n.d_max, n.d_min, n.r_max, n.v_max)
+                       for i, n in enumerate(self.scenario.nodes)}
 
     @property
     def route_done(self) -> bool:

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from manet_mesh.control.policy import Heard, Tuning, predicted
+from manet_mesh.control.policy import (
+    Heard,
+    Limits,
+    Tuning,
+    avoidance_tasks,
+    predicted,
+    silent_nearby,
+)
 
 coord = st.floats(-100.0, 100.0)
 speed = st.floats(-1.0, 1.0)
@@ -35,3 +44,39 @@ def test_dead_reckoning_stops_at_the_horizon() -> None:
 def test_the_literal_paper_uses_poses_as_heard() -> None:
     known = {1: Heard((0.0, 0.0), (1.0, 0.0), 0.0)}
     assert predicted(known, 0.5, Tuning.literal().predict_horizon) == known
+
+
+ANTENNA = Limits(d_max=16.0, d_min=6.0, r_max=24.0, v_max=1.5)
+
+
+def test_a_silent_body_that_must_be_in_range_is_not_a_phantom() -> None:
+    h = Heard((5.0, 0.0), (1.0, 0.0), 10.0)
+    assert silent_nearby((0.0, 0.0), h, 20.0, ANTENNA)  # 5 + 1.5 * 10 < 24: in range
+    assert not silent_nearby((0.0, 0.0), h, 23.0, ANTENNA)  # 5 + 19.5 >= 24: may have left
+    assert not silent_nearby((0.0, 0.0), h, 11.0, Limits(16.0, 6.0))  # range unknown
+
+
+@given(st.floats(0.0, 30.0), st.floats(0.0, 20.0), st.floats(0.0, 2 * math.pi))
+def test_silent_nearby_is_never_said_of_a_body_that_drove_out_of_range(
+        d: float, age: float, heading: float) -> None:
+    """Any path at <= v_max from the heard spot that ends out of range refutes it."""
+    q = (d, 0.0)
+    end = (q[0] + ANTENNA.v_max * age * math.cos(heading),
+           q[1] + ANTENNA.v_max * age * math.sin(heading))
+    if math.dist((0.0, 0.0), end) > ANTENNA.r_max:
+        assert not silent_nearby((0.0, 0.0), Heard(q, (0.0, 0.0), 0.0), age, ANTENNA)
+
+
+def test_a_stalled_neighbour_is_still_avoided_where_it_stopped() -> None:
+    tuning = Tuning()
+    # antenna 2 was heard 5 s ago 6.5 m away, driving at 1 m/s; `predicted` moved it on
+    known = predicted({2: Heard((6.5, 0.0), (1.0, 0.0), 5.0)}, 10.0, tuning.predict_horizon)
+    limits = {1: ANTENNA, 2: ANTENNA}
+    tasks = avoidance_tasks(1, (0.0, 0.0), 10.0, known, [], 6.0, 6.0, 1.0, tuning,
+                            limits=limits)
+    assert [t.name for t in tasks] == ["avoid-2"]
+    assert tasks[0].q == pytest.approx((6.5, 0.0))  # as heard, not dead-reckoned
+    assert avoidance_tasks(1, (0.0, 0.0), 10.0, known, [], 6.0, 6.0, 1.0, tuning) == []
+    old = {2: Heard((6.5, 0.0), (1.0, 0.0), -20.0)}  # 30 s: it may be anywhere by now
+    assert avoidance_tasks(1, (0.0, 0.0), 10.0, old, [], 6.0, 6.0, 1.0, tuning,
+                           limits=limits) == []

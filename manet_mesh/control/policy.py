@@ -92,6 +92,18 @@ class Heard:
 class Limits:
     d_max: float  # [m]
     d_min: float  # [m]
+    r_max: float = math.inf  # radio range: who hears this node [m]
+    v_max: float = math.inf  # how far it can have gone since it was heard [m/s]
+
+
+def silent_nearby(p: Vec, h: Heard, now: float, lim: Limits) -> bool:
+    """A body not heard lately that must still be in radio range of `p`, so would be heard
+    if it were sending: stalled, crashed, or its messages lost.  It cannot have moved more
+    than v_max * age from where it was heard; if even that leaves it inside its r_max, it
+    is in range (triangle inequality), so its last position is no phantom of a body that
+    drove off: it is where a stalled body stands."""
+    age = now - h.t  # [s]
+    return math.hypot(p[0] - h.pos[0], p[1] - h.pos[1]) + lim.v_max * age < lim.r_max
 
 
 def _away_from(me: int, other: int) -> Vec:
@@ -99,10 +111,17 @@ def _away_from(me: int, other: int) -> Vec:
     return (1.0, 0.0) if me > other else (-1.0, 0.0)
 
 
+def _as_heard(h: Heard, now: float, horizon: float) -> Heard:
+    """Undo `predicted`'s dead reckoning (by min(age, horizon)): the pose as heard, still."""
+    back = min(now - h.t, horizon) if horizon > 0.0 else 0.0  # [s]
+    return Heard((h.pos[0] - h.vel[0] * back, h.pos[1] - h.vel[1] * back), (0.0, 0.0), h.t,
+                 h.held)
+
+
 def avoidance_tasks(
     me: int, p: Vec, now: float, known: Mapping[int, Heard], walls: Sequence[Segment],
     body_clearance: float, wall_clearance: float, gain: float, tuning: Tuning,
-    free_clearance: float | None = None,
+    free_clearance: float | None = None, limits: Mapping[int, Limits] | None = None,
 ) -> list[Task]:
     """Priority 1: every wall (eq. 17, closest point) and every other body heard lately.
 
@@ -110,9 +129,13 @@ def avoidance_tasks(
     activation is greedy within a level, so the order is part of the result, and a
     distributed run must equal the simulation.
 
-    A body not heard for `stale_after` is outside its radio range (far beyond any clearance),
-    so its last heard position must not be avoided: that would be a phantom obstacle.
-    `free_clearance`, when given, applies to bodies that did not report themselves held.
+    A body not heard for `stale_after` is usually outside its radio range (far beyond any
+    clearance), so its last heard position must not be avoided: that would be a phantom
+    obstacle.  Unless it is `silent_nearby` (it must be in range, yet says nothing: a stalled
+    or crashed node), when `limits` tells its range and speed: then it is avoided where it
+    was last heard, as a body that stopped (`known` comes dead-reckoned by `predicted` with
+    `tuning.predict_horizon`; that is undone for it).  `free_clearance`, when given, applies
+    to bodies that did not report themselves held.
     """
     tasks: list[Task] = []
     for w, seg in enumerate(walls):
@@ -121,10 +144,15 @@ def avoidance_tasks(
             tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
                                       gain, _away_from(1, 0)))
     for j, h in sorted(known.items()):
-        if now - h.t > tuning.stale_after:
-            continue
+        silent = now - h.t > tuning.stale_after
+        if silent:
+            if limits is None or j not in limits:
+                continue
+            h = _as_heard(h, now, tuning.predict_horizon)  # a stalled body stands still
+            if not silent_nearby(p, h, now, limits[j]):
+                continue
         dist = math.hypot(p[0] - h.pos[0], p[1] - h.pos[1])
-        lo = body_clearance if free_clearance is None or h.held else free_clearance
+        lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
         if dist < lo + tuning.avoid_horizon:
             tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
                                       _away_from(me, j), h.vel))
@@ -180,7 +208,8 @@ def antenna_levels(
 ) -> list[list[Task]]:
     """Prioritised task levels of antenna `me` on the chain base -> order -> (agent)."""
     own = limits[me]
-    avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, own.d_min, gain, tuning)
+    avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, own.d_min, gain, tuning,
+                            limits=limits)
 
     def lim(other: int, margin: float) -> float:
         return min(own.d_max, limits[other].d_max) - margin
@@ -248,7 +277,7 @@ def robot_levels(
     own = limits[me]
     levels: list[list[Task]] = [
         avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
-                        own.d_min * tuning.agent_yield)]
+                        own.d_min * tuning.agent_yield, limits)]
     if attached is not None and attached in known:
         hi = min(own.d_max, limits[attached].d_max) - tuning.anchor_margin
         levels.append([link_task("keep-attached", me, attached, known[attached], hi, gain)])
