@@ -80,6 +80,7 @@ class Launcher:
         self.events: list[dict[str, Any]] = []
         self.interrupted = False
         self.t0_wall = 0.0  # realtime: wall time of sim t = 0 [s]
+        self.killed_at: dict[str, float] = {}  # by a scheduled --kill, at sim t [s]
 
     def _argv(self, name: str, t0: float) -> list[str]:
         o, lk = self.opts, self.opts.link
@@ -141,9 +142,9 @@ class Launcher:
                 running = True
             elif not c.lost_reported:
                 c.lost_reported = True
-                if rc != 0:
-                    self.events.append({"t": None, "node": c.name, "kind": "node_lost",
-                                        "detail": f"exit status {rc}"})
+                if rc != 0:  # t None: the merge puts it at the node's last logged state
+                    self.events.append({"t": self.killed_at.get(c.name), "node": c.name,
+                                        "kind": "node_lost", "detail": f"exit status {rc}"})
                     print(f"launch: {c.name} (pid {c.proc.pid}) ended with status {rc}",
                           file=sys.stderr)
         return running
@@ -157,6 +158,8 @@ class Launcher:
         else:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(child.proc.pid, action.signal)
+            if action.signal == signal.SIGKILL:
+                self.killed_at[action.node] = t
         self.events.append({"t": t, "node": action.node, "kind": action.kind, "detail": detail})
         print(f"launch: t={t:.1f} s {action.node}: {detail}", file=sys.stderr)
 

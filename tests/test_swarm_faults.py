@@ -144,7 +144,9 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
                                        ("antenna-2", "fault_ended")], faults
     for (_, _, t), at in zip(faults, (12.0, 16.0, 28.0), strict=True):
         assert at <= t <= at + 1.0, faults  # the launcher polls every 20 ms wall
-    assert [e["node"] for e in run.events if e["kind"] == "node_lost"] == ["antenna-4"]
+    lost_ev = [e for e in run.events if e["kind"] == "node_lost"]
+    assert [e["node"] for e in lost_ev] == ["antenna-4"]
+    assert float(lost_ev[0]["t"]) == faults[0][2]  # dated by the kill, not by its last log
     base = read_node_log(tmp_path / "nodes" / "base.mcap", [])
     lost = [float(e["t"]) for e in base.events
             if e["kind"] == "peer_lost" and e["detail"].startswith("antenna-2 ")]
