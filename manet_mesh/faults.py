@@ -134,3 +134,7 @@ class FaultSchedule:
     @property
     def pending(self) -> int:
         return len(self._steps) - self._next
+
+    def left_over(self) -> list[tuple[float, Action]]:
+        """The actions never due because the run ended first, with their times [sim s]."""
+        return [(t, a) for t, _, a in self._steps[self._next:]]

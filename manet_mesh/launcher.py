@@ -208,6 +208,9 @@ def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int,
                          else (time.time() - la.t0_wall) * opts.speed)  # [sim s]
                     for action in faults.due(t):
                         la.inject(action, t)
+            for t, action in faults.left_over():
+                la.events.append({"t": t, "node": action.node, "kind": "fault_not_injected",
+                                  "detail": f"{action.detail}: the run ended first"})
             mon.finish()
     except KeyboardInterrupt:
         la.interrupted = True

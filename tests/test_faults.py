@@ -69,3 +69,10 @@ def test_the_schedule_gives_each_action_once_in_time_order() -> None:
     assert [(a.node, a.signal) for a in s.due(20.0)] == [
         ("antenna-1", signal.SIGCONT), ("antenna-2", signal.SIGKILL)]
     assert s.pending == 0 and s.due(30.0) == []
+
+
+def test_what_the_run_never_reached_is_left_over() -> None:
+    s = FaultSchedule([Fault("pause", "antenna-1", 2.0, 3.0), Fault("kill", "antenna-2", 9.0)])
+    s.due(4.0)
+    assert [(t, a.node, a.signal) for t, a in s.left_over()] == [
+        (5.0, "antenna-1", signal.SIGCONT), (9.0, "antenna-2", signal.SIGKILL)]

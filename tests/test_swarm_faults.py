@@ -162,3 +162,21 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
     steps = [int(r["step"]) for r in a2.leaf("state")]
     assert steps == list(range(steps[0], steps[-1] + 1))  # every step logged, once
     assert float(a2.leaf("state")[-1]["t"]) > 40.0  # and it ran to the end
+
+
+def test_scheduled_kill_in_lockstep_goes_by_the_swarms_sim_time(tmp_path: Path) -> None:
+    """Lockstep has no wall clock of sim time: the launcher's monitor reads it off the poses."""
+    with launched(tmp_path, "--clock", "lockstep", "--duration", "20",
+                  "--kill", "antenna-3@10") as proc:
+        out, _ = proc.communicate(timeout=300)
+        assert proc.returncode == 0, out.decode(errors="replace")[-3000:]
+    run = read_run(tmp_path)
+    got = [(e["node"], e["kind"], float(e["t"])) for e in run.events
+           if e["kind"] in ("fault_injected", "node_lost")]
+    assert [g[:2] for g in got] == [("antenna-3", "fault_injected"),
+                                    ("antenna-3", "node_lost")], got
+    # never early; late by what the monitor lags behind the swarm (2.3 s of sim time here)
+    assert 10.0 <= got[0][2] <= 16.0, got
+    a3 = read_node_log(tmp_path / "nodes" / "antenna-3.mcap", ["state"])
+    assert 9.0 <= float(a3.leaf("state")[-1]["t"]) <= got[0][2]  # it stepped until the kill
+    assert float(run.t[-1]) >= 19.5  # the others ran on to the end
