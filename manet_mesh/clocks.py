@@ -18,6 +18,8 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
 import uuid
 from typing import TYPE_CHECKING
@@ -37,6 +39,8 @@ def run_lockstep(proc: NodeProcess) -> None:
             return
         t = k * sc.T
         proc.t = t
+        if proc.cfg.kill_at is not None and t >= proc.cfg.kill_at - 1e-9:
+            _kill_self(proc, k, t)
         proc.send(proc.pose_msg(k, t))
         deadline = time.monotonic() + proc.cfg.step_timeout
         # Election: the chain of step k+1 is elected from the poses of step k, which every
@@ -180,3 +184,12 @@ def _hold_through(proc: NodeProcess, k: int, missed: int, phase: float) -> None:
     proc.log.event(k * sc.T + phase, proc.cfg.name, "steps_skipped",
                    f"woke {missed * sc.T:.2f} s of sim time late: steps {k}..{k + missed - 1} "
                    "held still, not replayed")
+
+
+def _kill_self(proc: NodeProcess, k: int, t: float) -> None:
+    """`launch --kill` in lockstep: die as a SIGKILL would take it, before step k."""
+    proc.log.event(t, proc.cfg.name, "fault_injected",
+                   f"SIGKILL (--kill {proc.cfg.name}@{proc.cfg.kill_at:g}), by itself before "
+                   f"step {k}: lockstep kills land on a step")
+    proc.log.flush()
+    os.kill(os.getpid(), signal.SIGKILL)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import random
 import signal
@@ -101,6 +102,11 @@ class Launcher:
             argv += ["--connect", self.hub]
         if name.startswith("antenna-"):
             argv += ["--name", name]
+        if o.clock == "lockstep":  # the node kills itself on the step: see NodeConfig.kill_at
+            for f in o.faults:
+                if f.kind == "kill" and f.node == name:
+                    argv += ["--kill-at", repr(f.at)]
+                    self.killed_at[name] = math.ceil(f.at / self.sc.T - 1e-9) * self.sc.T
         return argv
 
     def start(self) -> None:
@@ -196,16 +202,14 @@ def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int,
     status = 0
     try:
         la.start()
-        faults = FaultSchedule(opts.faults)
-        lockstep = opts.clock == "lockstep"
-        # lockstep has no wall clock of sim time: the faults go by the poses the monitor hears
-        with Monitor(la.run_id, la.hub, scenario, enabled=opts.progress or (
-                lockstep and faults.pending > 0), show=opts.progress) as mon:
+        # real time: the launcher signals at the wall time of T; lockstep kills are the
+        # nodes' own (NodeConfig.kill_at; validate() refuses a lockstep pause)
+        faults = FaultSchedule(opts.faults if opts.clock == "realtime" else ())
+        with Monitor(la.run_id, la.hub, scenario, enabled=opts.progress) as mon:
             while la.poll():
                 mon.update(timeout=0.02 if faults.pending else 0.5)  # [wall s]
                 if faults.pending:
-                    t = (mon.sim_time() if lockstep
-                         else (time.time() - la.t0_wall) * opts.speed)  # [sim s]
+                    t = (time.time() - la.t0_wall) * opts.speed  # [sim s]
                     for action in faults.due(t):
                         la.inject(action, t)
             for t, action in faults.left_over():

@@ -26,6 +26,9 @@ def parser(role: str) -> argparse.ArgumentParser:
     add_run_options(p)
     p.add_argument("--t0", type=float, default=0.0, help="realtime: wall time of sim t=0")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
+    p.add_argument("--kill-at", type=float,
+                   help="lockstep: SIGKILL this process at its first step at or after this "
+                        "sim time [s] (what `launch --kill` passes)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="wait this long for every node to come alive [wall s]")
     return p
@@ -46,4 +49,5 @@ def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig
         link=LinkParams(tc=a.tc, jitter=a.jitter, jitter_kind=a.jitter_kind, loss=a.loss,
                         los=a.los),
         parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
-        duration=a.duration, startup_timeout=a.startup_timeout, chain=a.chain)
+        duration=a.duration, startup_timeout=a.startup_timeout, chain=a.chain,
+        kill_at=a.kill_at)

@@ -65,6 +65,10 @@ class NodeConfig:
     parent_pid: int | None = None  # exit when this process is gone
     duration: float | None = None  # override of the scenario's duration [sim s]
     chain: Literal["supervisor", "election"] = "election"  # who owns the virtual chain
+    # lockstep `launch --kill`: SIGKILL itself at its first step at or after this [sim s], so
+    # that the fault lands on the same step in every run (a signal from outside would land
+    # wherever the launcher's view of the swarm happens to be)
+    kill_at: float | None = None
 
 
 def _die_with_parent() -> None:

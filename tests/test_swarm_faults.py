@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import subprocess
@@ -164,8 +165,8 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
     assert float(a2.leaf("state")[-1]["t"]) > 40.0  # and it ran to the end
 
 
-def test_scheduled_kill_in_lockstep_goes_by_the_swarms_sim_time(tmp_path: Path) -> None:
-    """Lockstep has no wall clock of sim time: the launcher's monitor reads it off the poses."""
+def test_scheduled_kill_in_lockstep_lands_on_its_step(tmp_path: Path) -> None:
+    """Lockstep: the node kills itself before the first step at or after T, in every run."""
     with launched(tmp_path, "--clock", "lockstep", "--duration", "20",
                   "--kill", "antenna-3@10") as proc:
         out, _ = proc.communicate(timeout=300)
@@ -175,8 +176,8 @@ def test_scheduled_kill_in_lockstep_goes_by_the_swarms_sim_time(tmp_path: Path) 
            if e["kind"] in ("fault_injected", "node_lost")]
     assert [g[:2] for g in got] == [("antenna-3", "fault_injected"),
                                     ("antenna-3", "node_lost")], got
-    # never early; late by what the monitor lags behind the swarm (2.3 s of sim time here)
-    assert 10.0 <= got[0][2] <= 16.0, got
+    step = math.ceil(10.0 / 0.3 - 1e-9)  # two-walls: T = 0.3 s
+    assert got[0][2] == pytest.approx(step * 0.3) and got[1][2] == got[0][2], got
     a3 = read_node_log(tmp_path / "nodes" / "antenna-3.mcap", ["state"])
-    assert 9.0 <= float(a3.leaf("state")[-1]["t"]) <= got[0][2]  # it stepped until the kill
+    assert int(a3.leaf("state")[-1]["step"]) == step - 1  # every step before it, none after
     assert float(run.t[-1]) >= 19.5  # the others ran on to the end
