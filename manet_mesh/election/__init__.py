@@ -1,4 +1,4 @@
-"""Distributed chain election (issue 4): Section 3.2 agreed by the nodes themselves.
+"""Distributed chain election: Section 3.2 agreed by the nodes themselves.
 
 Sans-IO: `ElectionNode` turns inputs (messages, the neighbour table, liveliness, `now`) into
 outputs (messages, PersistEpoch effects, committed chains); `simnet` is the in-memory network

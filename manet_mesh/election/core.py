@@ -16,7 +16,13 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from manet_mesh.election import knowledge as kn
+from manet_mesh.election.knowledge import (
+    View,
+    agent_seen,
+    distance_to,
+    link_holds,
+    pick_next,
+)
 from manet_mesh.election.messages import (
     Ack,
     AgentSeen,
@@ -62,7 +68,7 @@ class NodeCore:
         self.rank = {a: i for i, a in enumerate(params.antennas)}
         self.seen = persisted_epoch  # highest epoch seen; never decreases
         self.committed: Committed | None = None  # its epoch never decreases
-        self.view = kn.View()
+        self.view = View()
         self._done: set[str] = set()  # hop keys handled in epoch `seen`
         self._pending: dict[str, _Pending] = {}  # unacknowledged hops of epoch `seen`
         self._gossip_due = math.inf  # [s]
@@ -79,7 +85,7 @@ class NodeCore:
         the names liveliness reports alive.  At the base, the antennas in `alive` are the
         next round's members ("complete" means all of them), so pass every live name.
         """
-        self.view = kn.View(now, own_pos, neighbours, alive)
+        self.view = View(now, own_pos, neighbours, alive)
         out = Output()
         for key, p in list(self._pending.items()):
             if now + 1e-9 < p.due:
@@ -169,7 +175,7 @@ class NodeCore:
         return route[i - 1] if i > 0 else self.params.base
 
     def _seen_agent(self, now: float) -> tuple[AgentSeen, ...]:
-        s = kn.agent_seen(self.params, self.name, self.view, now)
+        s = agent_seen(self.params, self.name, self.view, now)
         return () if s is None or self.role != "antenna" else (s,)
 
     # -- the walk (Section 3.2 step 2) and the probe -------------------------------------------
@@ -177,7 +183,7 @@ class NodeCore:
                    links: tuple[float, ...], agent: tuple[AgentSeen, ...], margin: float,
                    now: float, out: Output) -> None:
         """I am the tail: hand the token to my closest un-chained member, or report back."""
-        nxt = kn.pick_next(self.params, self.rank, self.name, self.view, members, chain, now,
+        nxt = pick_next(self.params, self.rank, self.name, self.view, members, chain, now,
                            margin)
         if nxt is not None:
             self._send(Token(self.name, nxt[0], epoch, members, (*chain, nxt[0]),
@@ -204,8 +210,8 @@ class NodeCore:
                        now, out)
             return
         nxt = path[i + 1]
-        d = kn.distance_to(self.params, self.view, nxt, now)
-        if kn.link_holds(self.params, self.name, nxt, d) and d is not None:
+        d = distance_to(self.params, self.view, nxt, now)
+        if link_holds(self.params, self.name, nxt, d) and d is not None:
             self._send(Probe(self.name, nxt, msg.epoch, path, (*msg.links, d), agent), now, out)
         else:
             self._send(Report(self.name, to, msg.epoch, "probe", path[:i + 1], msg.links,
@@ -254,7 +260,7 @@ class NodeCore:
         pred, c = self._chain_pred(), self.committed
         if pred is None or c is None or now < self._report_due:
             return
-        d = kn.distance_to(self.params, self.view, pred, now)
+        d = distance_to(self.params, self.view, pred, now)
         limit = min(self.params.r_max[self.name], self.params.r_max[pred])
         if d is not None and d <= limit - self.params.stretch_margin:
             return

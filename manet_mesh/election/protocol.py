@@ -50,8 +50,14 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from manet_mesh.election import knowledge as kn
 from manet_mesh.election.core import NodeCore
+from manet_mesh.election.knowledge import (
+    choose_agent_link,
+    distance_to,
+    kept_links_ok,
+    link_holds,
+    walk_links_ok,
+)
 from manet_mesh.election.messages import (
     AgentSeen,
     Committed,
@@ -118,7 +124,7 @@ class ElectionNode(NodeCore):
         if self.role == "antenna" and self.name not in c.order:
             return "unchained"
         pred = self._chain_pred()
-        if pred is not None and kn.distance_to(self.params, self.view, pred, now) is None:
+        if pred is not None and distance_to(self.params, self.view, pred, now) is None:
             return "cut off"
         return "chained"
 
@@ -158,7 +164,7 @@ class ElectionNode(NodeCore):
         self._alive_members = alive
         c = self.committed
         if c is not None and c.order:
-            d = kn.distance_to(self.params, self.view, c.order[0], now)
+            d = distance_to(self.params, self.view, c.order[0], now)
             limit = min(self.params.r_max[self.name], self.params.r_max[c.order[0]])
             if d is None or d > limit:
                 self._trigger(f"broken link {self.name}-{c.order[0]}", now)
@@ -233,13 +239,13 @@ class ElectionNode(NodeCore):
             r.probed = msg  # judged once the walk is back, and only if it is partial
 
     def _probe_done(self, r: _Round, msg: Report, now: float, out: Output) -> None:
-        if not msg.ok or not kn.kept_links_ok(self.params, msg.route, msg.links):
+        if not msg.ok or not kept_links_ok(self.params, msg.route, msg.links):
             self._decide_walk(r, "previous chain broken: partial chain", now, out)
         elif msg.route != r.path:
             self._abort("probe report of another path", out)
         else:
             prev = self.committed.agent_link if self.committed is not None else None
-            link = kn.choose_agent_link(msg.agent, r.path, prev, self.rank)
+            link = choose_agent_link(msg.agent, r.path, prev, self.rank)
             self._commit(r, r.path, link, msg.links, False, True, "kept previous", out, now)
 
     def _probe_path(self, r: _Round) -> tuple[str, ...]:
@@ -251,8 +257,8 @@ class ElectionNode(NodeCore):
         link does not hold."""
         if not path:
             return False
-        d = kn.distance_to(self.params, self.view, path[0], now)
-        if not kn.link_holds(self.params, self.name, path[0], d) or d is None:
+        d = distance_to(self.params, self.view, path[0], now)
+        if not link_holds(self.params, self.name, path[0], d) or d is None:
             return False
         r.path, r.probing = path, True
         self._send(Probe(self.name, path[0], r.epoch, path, (d,), ()), now, out)
@@ -263,7 +269,7 @@ class ElectionNode(NodeCore):
         r = self.round
         if self.role != "base" or r is None or r.phase != "walk":
             return
-        if not kn.walk_links_ok(self.params, chain, links, r.margin) or not set(chain) <= set(
+        if not walk_links_ok(self.params, chain, links, r.margin) or not set(chain) <= set(
                 r.members):
             self._abort("walk report with a link beyond range", out)
             return
@@ -288,7 +294,7 @@ class ElectionNode(NodeCore):
         assert r.walk is not None
         chain, links, agent = r.walk
         prev = self.committed.agent_link if self.committed is not None else None
-        link = kn.choose_agent_link(agent, chain, prev, self.rank)
+        link = choose_agent_link(agent, chain, prev, self.rank)
         complete = set(chain) == set(r.members)
         self._commit(r, chain, link, links, complete, False, reason, out, now)
 
