@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from manet_mesh.nodecli import config_from_args
-from manet_mesh.noderun import main
+from manet_mesh.swarm.nodecli import config_from_args
+from manet_mesh.swarm.process import main
 
 if __name__ == "__main__":
     sys.exit(main(config_from_args("antenna")))

@@ -25,9 +25,9 @@ import threading
 import time
 from pathlib import Path
 
-from manet_mesh.launcher import LaunchOptions, run_launch
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
+from manet_mesh.swarm.launcher import LaunchOptions, run_launch
 
 FIELD = """name = "bench-{n}"
 seed = 3
@@ -148,8 +148,8 @@ print(json.dumps(got), flush=True)
 
 def bare_zenoh_latency(count: int = 200, rate: float = 10.0) -> tuple[float, float]:
     """One-way latency [ms] of a bare Zenoh pub/sub between two processes, 150 B at `rate`."""
-    from manet_mesh.launcher import free_port
-    from manet_mesh.transport import zenoh_config
+    from manet_mesh.swarm.launcher import free_port
+    from manet_mesh.swarm.transport import zenoh_config
 
     ep = f"tcp/127.0.0.1:{free_port()}"
     sub = subprocess.Popen([sys.executable, "-c", BARE_SUB, ep], stdin=subprocess.PIPE,

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from manet_mesh.initial import InitialisationError, initial_positions
-from manet_mesh.runoptions import add_run_options
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
+from manet_mesh.swarm.options import add_run_options
 
 EXIT_BAD_INPUT = 2
 LAUNCH_DEFAULTS: dict[str, Any] = {"clock": "lockstep", "speed": 1.0, "tc": 0.0, "jitter": 0.0,
@@ -56,13 +56,13 @@ def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
 
 
 def _launch(args: argparse.Namespace) -> int:
-    from manet_mesh.launcher import LaunchOptions, run_launch
     from manet_mesh.network.link import LinkParams
     from manet_mesh.runlog.merge import merge_run
     from manet_mesh.runner import default_out_dir, post_process
+    from manet_mesh.swarm.launcher import LaunchOptions, run_launch
 
     if args.config:
-        from manet_mesh.launchconfig import load_launch_config
+        from manet_mesh.swarm.config import load_launch_config
 
         for key, value in load_launch_config(args.config).items():
             if getattr(args, key) == LAUNCH_DEFAULTS[key]:  # the command line wins
@@ -89,7 +89,7 @@ def _launch(args: argparse.Namespace) -> int:
               "for a lossy or slow radio, or --chain supervisor", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:  # scheduled faults: refused before any process starts, naming the option
-        from manet_mesh.faults import parse_fault, validate
+        from manet_mesh.swarm.faults import parse_fault, validate
 
         faults = tuple([parse_fault("kill", k) for k in args.kill or []]
                        + [parse_fault("pause", k) for k in args.pause or []])

@@ -7,7 +7,7 @@ import signal
 
 import pytest
 
-from manet_mesh.faults import Fault, FaultSchedule, parse_fault, validate
+from manet_mesh.swarm.faults import Fault, FaultSchedule, parse_fault, validate
 
 NAMES = ("base", "antenna-1", "antenna-2", "agent")
 

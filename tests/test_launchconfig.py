@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from manet_mesh.cli import main
-from manet_mesh.launchconfig import DEPLOY_DIR, load_launch_config
 from manet_mesh.scenario import ScenarioError
+from manet_mesh.swarm.config import DEPLOY_DIR, load_launch_config
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in DEPLOY_DIR.glob("*.toml")))

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from manet_mesh.launcher import LaunchOptions, run_launch
 from manet_mesh.runlog.merge import merge_run
 from manet_mesh.runlog.reader import read_run
 from manet_mesh.scenario import load_scenario
 from manet_mesh.sim import simulate
+from manet_mesh.swarm.launcher import LaunchOptions, run_launch
 
 
 def _alive(pid: int) -> bool:

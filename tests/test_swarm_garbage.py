@@ -14,7 +14,7 @@ import zenoh
 
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
-from manet_mesh.transport import zenoh_config
+from manet_mesh.swarm.transport import zenoh_config
 from manet_mesh.wire import Pose, encode
 from tests.test_swarm_faults import launched, pids_of, stepping, wait_for
 

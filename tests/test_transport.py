@@ -5,8 +5,8 @@ from __future__ import annotations
 import queue
 import time
 
-from manet_mesh.launcher import free_port
-from manet_mesh.transport import Inbound, Transport
+from manet_mesh.swarm.launcher import free_port
+from manet_mesh.swarm.transport import Inbound, Transport
 
 
 def _next_alive(tr: Transport, deadline: float) -> Inbound | None:

@@ -8,9 +8,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from manet_mesh.network.link import LinkParams
-from manet_mesh.noderun import NodeConfig
-from manet_mesh.runoptions import add_run_options
 from manet_mesh.scenario import load_scenario
+from manet_mesh.swarm.options import add_run_options
+from manet_mesh.swarm.process import NodeConfig
 
 
 def parser(role: str) -> argparse.ArgumentParser:

@@ -26,11 +26,11 @@ from manet_mesh.election import Committed, ElectionNode, ElectionParams, Output
 from manet_mesh.election import Heard as ElectionHeard
 from manet_mesh.election.codec import Elect, decode_election, encode_election
 from manet_mesh.node import ChainView
-from manet_mesh.transport import Inbound
+from manet_mesh.swarm.transport import Inbound
 from manet_mesh.wire import Reject, SeqFilter
 
 if TYPE_CHECKING:
-    from manet_mesh.noderun import NodeProcess
+    from manet_mesh.swarm.process import NodeProcess
 
 # In real time the node waits at most this long for inbound traffic before it looks at the
 # election's timers again, so a hop's round trip is two link delays plus twice this [wall s].

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 from manet_mesh.sim import stop_now
 
 if TYPE_CHECKING:
-    from manet_mesh.noderun import NodeProcess
+    from manet_mesh.swarm.process import NodeProcess
 
 
 def run_lockstep(proc: NodeProcess) -> None:

@@ -11,7 +11,7 @@ from typing import Any
 
 from manet_mesh.scenario import ScenarioError, read_toml
 
-DEPLOY_DIR = Path(__file__).resolve().parent.parent / "deploy"
+DEPLOY_DIR = Path(__file__).resolve().parents[2] / "deploy"
 FIELDS: dict[str, tuple[type, ...]] = {
     "clock": (str,), "speed": (int, float), "tc": (int, float), "jitter": (int, float),
     "jitter_kind": (str,), "loss": (int, float), "los": (bool,), "duration": (int, float),

@@ -26,9 +26,9 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from manet_mesh.faults import Action, Fault, FaultSchedule
 from manet_mesh.network.link import LinkParams
 from manet_mesh.scenario import Scenario
+from manet_mesh.swarm.faults import Action, Fault, FaultSchedule
 
 GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
 
@@ -190,7 +190,7 @@ class Launcher:
 
 def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int, Launcher]:
     """Start the swarm, watch it to the end, stop it on every path.  Returns (status, launcher)."""
-    from manet_mesh.monitor import Monitor
+    from manet_mesh.swarm.monitor import Monitor
 
     la = Launcher(scenario, out, opts)
     previous = signal.getsignal(signal.SIGTERM)

@@ -19,7 +19,7 @@ from manet_mesh.election import Commit
 from manet_mesh.election.codec import decode_election
 from manet_mesh.network.radio import bridge_holds
 from manet_mesh.scenario import Scenario
-from manet_mesh.transport import Transport
+from manet_mesh.swarm.transport import Transport
 from manet_mesh.wire import ChainMsg, Pose, Reject, decode
 
 

@@ -5,8 +5,8 @@ Data path of one step:  Zenoh callback -> bounded queue (transport) -> decode + 
 integrate -> publish pose -> per-node MCAP log.  Remote garbage is counted, logged as a
 `malformed_message` event and dropped; it never stops the loop.
 
-The clocks that step this loop are in `manet_mesh.clocks`, the chain election's glue in
-`manet_mesh.electionport`.  With `--chain supervisor` the base hosts the paper's supervisor,
+The clocks that step this loop are in `manet_mesh.swarm.clocks`, the chain election's glue in
+`manet_mesh.swarm.electionport`.  With `--chain supervisor` the base hosts the paper's supervisor,
 which sees every pose (its control plane bypasses the link model, as the paper's supervisor
 sees the whole platoon); with the election (the default) the nodes elect the chain.
 """
@@ -30,9 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from manet_mesh.clocks import run_lockstep, run_realtime
 from manet_mesh.control.policy import Tuning
-from manet_mesh.electionport import PUMP_WAIT, ElectionPort
 from manet_mesh.initial import initial_positions
 from manet_mesh.network.link import LinkModel, LinkParams
 from manet_mesh.network.radio import bridge_holds
@@ -40,7 +38,9 @@ from manet_mesh.node import ChainView, Node
 from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
-from manet_mesh.transport import Inbound, Transport
+from manet_mesh.swarm.clocks import run_lockstep, run_realtime
+from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
+from manet_mesh.swarm.transport import Inbound, Transport
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode, encode
 
 Clock = Literal["lockstep", "realtime"]
