@@ -2,8 +2,10 @@
 
 The envelope (`v`, `type`, `src`, `seq`, `t_send`, `p`) is the one of manet_mesh.wire; the
 payload is {"k": message class name, "f": {field: value}}.  Decoding validates every field
-against the message's spec (types, finite non-negative lengths, names in the roster, bounded
-lengths), so remote garbage is a Reject naming the message and field, never an exception.
+against the message's spec (types, non-negative lengths, finite except a Stretched distance,
+names in the roster, no repeated name in a list, bounded lists and keys; `to` is a name, null
+for a Commit), so remote garbage is a Reject naming the message and field, never an
+exception.
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ TYPE = "elect"
 KINDS: dict[str, type[Message]] = {c.__name__: c for c in
                                    (Token, Probe, Report, Ack, Commit, Stretched)}
 MAX_LIST = 256  # longest name / length list in a message [1]
+MAX_KEY = 512  # longest Ack key [characters]
+MAX_T_SEND = 1e9  # latest send time [s]
+ENVELOPE = ("v", "type", "src", "seq", "t_send", "p")
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +57,7 @@ def _int(v: Any, label: str) -> int:
 
 def _length(v: Any, label: str, allow_inf: bool = False) -> float:
     if type(v) not in (int, float) or v < 0 or (math.isinf(v) and not allow_inf) or v != v:
-        raise BadFieldError(f"{label} is not a finite length >= 0")
+        raise BadFieldError(f"{label} is not a {'' if allow_inf else 'finite '}length >= 0")
     return float(v)
 
 
@@ -73,7 +78,11 @@ def _field(kind: str, name: str, v: Any, roster: Collection[str]) -> Any:
     if name in ("src", "origin", "pred"):
         return _name(v, roster, label)
     if name == "to":
-        return None if v is None else _name(v, roster, label)
+        if kind == "Commit":  # a commit is flooded
+            if v is not None:
+                raise BadFieldError(f"{label} is not null (a commit is flooded)")
+            return None
+        return _name(v, roster, label)
     if name == "agent_link":
         return None if v is None else _name(v, roster, label)
     if name in ("epoch", "nonce"):
@@ -92,26 +101,25 @@ def _field(kind: str, name: str, v: Any, roster: Collection[str]) -> Any:
     if name in ("complete", "kept", "ok", "broken"):
         return _bool(v, label)
     if name == "stage":
-        if v not in ("walk", "probe"):
+        if type(v) is not str or v not in ("walk", "probe"):
             raise BadFieldError(f"{label} is not walk or probe")
         return v
     if name == "key":
-        if type(v) is not str or len(v) > 512:
-            raise BadFieldError(f"{label} is not a short string")
+        if type(v) is not str or len(v) > MAX_KEY:
+            raise BadFieldError(f"{label} is not a string of at most {MAX_KEY} characters")
         return v
-    if name == "agent":
-        out = []
-        for x in _list(v, label):
-            if type(x) is not list or len(x) != 3:
-                raise BadFieldError(f"{label}[] is not [name, distance, fresh]")
-            out.append((_name(x[0], roster, f"{label}[].name"),
-                        _length(x[1], f"{label}[].distance"), _bool(x[2], f"{label}[].fresh")))
-        return tuple(out)
-    raise BadFieldError(f"{label}: unknown field")  # pragma: no cover - the spec covers every field
+    # the one field left: agent (tests/test_election_codec.py checks that no kind has another)
+    out = []
+    for x in _list(v, label):
+        if type(x) is not list or len(x) != 3:
+            raise BadFieldError(f"{label}[] is not [name, distance, fresh]")
+        out.append((_name(x[0], roster, f"{label}[].name"),
+                    _length(x[1], f"{label}[].distance"), _bool(x[2], f"{label}[].fresh")))
+    return tuple(out)
 
 
 def encode_election(msg: Message, seq: int, t_send: float) -> bytes:
-    """Envelope bytes of one election message (ValueError when it would not decode)."""
+    """Envelope bytes of one election message (ValueError when it exceeds MAX_MESSAGE_BYTES)."""
     kind = type(msg).__name__
     if kind not in KINDS:
         raise ValueError(f"not an election message: {kind}")
@@ -133,43 +141,63 @@ def decode_election(buf: bytes, roster: Collection[str]) -> Elect | Reject:
     if len(buf) > MAX_MESSAGE_BYTES:
         return Reject(f"election message of {len(buf)} B exceeds {MAX_MESSAGE_BYTES} B")
     try:
-        env = msgpack.unpackb(buf, raw=False, strict_map_key=True, max_array_len=MAX_LIST,
-                              max_map_len=16, max_str_len=MAX_MESSAGE_BYTES, max_bin_len=0,
-                              max_ext_len=0)
+        # the buffer's size bounds every container; the field checks name a list too long
+        env = msgpack.unpackb(buf, raw=False, strict_map_key=True,
+                              max_array_len=MAX_MESSAGE_BYTES, max_map_len=MAX_MESSAGE_BYTES,
+                              max_str_len=MAX_MESSAGE_BYTES, max_bin_len=0, max_ext_len=0)
     except (ValueError, TypeError, RecursionError, msgpack.UnpackException) as exc:
         return Reject(f"malformed msgpack: {type(exc).__name__}")
-    if type(env) is not dict or set(env) != {"v", "type", "src", "seq", "t_send", "p"}:
-        return Reject("election envelope keys are not v, type, src, seq, t_send, p")
-    if env["v"] != WIRE_VERSION or env["type"] != TYPE:
-        return Reject(f"election envelope: unsupported version/type {env['v']!r}/"
-                      f"{env['type']!r}")
+    if type(env) is not dict:
+        return Reject("election envelope is not a map")
+    for key in ENVELOPE:
+        if key not in env:
+            return Reject(f"election envelope: missing key {key}")
+    for key in env:
+        if key not in ENVELOPE:
+            return Reject(f"election envelope: unknown key {key!r:.40}")
+    src = _src(env, roster)
+    if type(env["v"]) is not int or env["v"] != WIRE_VERSION:
+        return Reject(f"election envelope: v is {env['v']!r:.40}, not {WIRE_VERSION}", src)
+    if env["type"] != TYPE:
+        return Reject(f"election envelope: type is {env['type']!r:.40}, not {TYPE!r}", src)
     return parse_election(env, roster)
+
+
+def _src(env: dict[str, Any], roster: Collection[str]) -> str | None:
+    """The envelope's sender, only if it is a known name (for counting garbage per peer)."""
+    src = env.get("src")
+    return src if type(src) is str and src in roster else None
 
 
 def parse_election(env: dict[str, Any], roster: Collection[str]) -> Elect | Reject:
     """An "elect" envelope (already unpacked, version and keys checked) -> Elect or Reject."""
-    src = env.get("src") if env.get("src") in roster else None
+    src = _src(env, roster)
     try:
         p = env["p"]
-        if type(p) is not dict or set(p) != {"k", "f"} or p["k"] not in KINDS:
-            raise BadFieldError("elect payload is not {k: known kind, f: fields}")
-        cls = KINDS[p["k"]]
+        if type(p) is not dict or set(p) != {"k", "f"}:
+            raise BadFieldError("elect.p is not a map of k and f")
+        kind = p["k"]
+        if type(kind) is not str or kind not in KINDS:
+            raise BadFieldError("elect.k is not a message kind")
+        cls = KINDS[kind]
         names = [fl.name for fl in fields(cls)]
         got = p["f"]
-        if type(got) is not dict or set(got) != set(names):
-            raise BadFieldError(f"elect.{p['k']} fields are not exactly {', '.join(names)}")
-        values = {n: _field(p["k"], n, got[n], roster) for n in names}
+        if type(got) is not dict:
+            raise BadFieldError(f"elect.{kind}.f is not a map of fields")
+        for n in names:
+            if n not in got:
+                raise BadFieldError(f"elect.{kind}.{n}: missing field")
+        for n in got:
+            if n not in names:
+                raise BadFieldError(f"elect.{kind}.{n!r:.40}: unknown field")
+        values = {n: _field(kind, n, got[n], roster) for n in names}
         if values["src"] != env["src"]:
-            raise BadFieldError(f"elect.{p['k']}.src differs from the envelope's")
-        if cls is Commit and values["to"] is not None:
-            raise BadFieldError("elect.Commit.to must be null (a commit is flooded)")
+            raise BadFieldError(f"elect.{kind}.src differs from the envelope's")
         seq = _int(env["seq"], "elect.seq")
         t = env["t_send"]
-        if type(t) not in (int, float) or not 0 <= t <= 1e9:
-            raise BadFieldError("elect.t_send is not a time in [0, 1e9]")
+        if type(t) not in (int, float) or not 0 <= t <= MAX_T_SEND:
+            raise BadFieldError(f"elect.t_send is not a time in [0, {MAX_T_SEND:g}]")
         build: Callable[..., Message] = cls
         return Elect(values["src"], seq, float(t), build(**values))
     except BadFieldError as exc:
         return Reject(str(exc), src)
-    except (KeyError, TypeError) as exc:
-        return Reject(f"elect envelope malformed: {type(exc).__name__}", src)
