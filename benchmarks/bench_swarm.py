@@ -27,7 +27,8 @@ from pathlib import Path
 
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
-from manet_mesh.swarm.launcher import LaunchOptions, run_launch
+from manet_mesh.swarm.launcher import run_launch
+from manet_mesh.swarm.plan import plan_launch
 
 FIELD = """name = "bench-{n}"
 seed = 3
@@ -72,8 +73,8 @@ def lockstep_rate(n: int, steps: int, chain: str) -> float:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sc = load_scenario(field_scenario(tmp, n, (steps - 1) * 0.3))
-        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="lockstep", chain=chain,
-                                                              progress=False))
+        status, _ = run_launch(plan_launch(sc, {"clock": "lockstep", "chain": chain,
+                                                      "progress": "none"}), tmp / "run")
         log = read_node_log(tmp / "run" / "nodes" / "agent.mcap", ["state"])
         if status != 0 or log.first_wall_ns is None or log.last_wall_ns is None:
             timeouts = [str(e["detail"]) for g in (tmp / "run" / "nodes").glob("*.mcap")
@@ -109,8 +110,8 @@ def realtime_stats(n: int, duration: float, chain: str) -> dict[str, float]:
 
         th = threading.Thread(target=sample_rss, daemon=True)
         th.start()
-        status, _ = run_launch(sc, tmp / "run", LaunchOptions(clock="realtime", chain=chain,
-                                                              progress=False))
+        status, _ = run_launch(plan_launch(sc, {"clock": "realtime", "chain": chain,
+                                                      "progress": "none"}), tmp / "run")
         th.join(timeout=5)
         missed = total = 0
         tx: dict[tuple[str, int], float] = {}

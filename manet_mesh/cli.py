@@ -12,14 +12,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from manet_mesh.initial import InitialisationError, initial_positions
+from manet_mesh.initial import InitialisationError
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
-from manet_mesh.swarm.options import add_run_options
+from manet_mesh.swarm.options import OptionError, add_flags
 
-EXIT_BAD_INPUT = 2
-LAUNCH_DEFAULTS: dict[str, Any] = {"clock": "lockstep", "speed": 1.0, "tc": 0.0, "jitter": 0.0,
-                                   "jitter_kind": "uniform", "loss": 0.0, "los": False,
-                                   "duration": None, "seed": None, "chain": "election"}
+# Exit codes of sim, launch, check and sweep (README "Exit codes").
+EXIT_OK = 0  # every guarantee held
+EXIT_GUARANTEE_FAILED = 1  # the run ended, and a guarantee checked from its log failed
+EXIT_BAD_INPUT = 2  # a bad scenario, config or option: refused before anything started
+EXIT_RUN_FAILED = 3  # the run itself failed (a node crashed, no log was written)
+EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -31,7 +33,16 @@ def _sim(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_out_dir(sc)
     art = run_and_log(sc, out, plots=not args.no_plots, progress=True)
     _print_summary(art.summary, out, not args.no_plots)
-    return 0
+    return _verdict(out)
+
+
+def _verdict(out: Path) -> int:
+    """0 when every guarantee of the run's check held, else 1, saying which failed."""
+    report = json.loads((out / "check.json").read_text())
+    failed = [c for c in report["checks"] if not c["passed"] and not c.get("informational")]
+    for c in failed:
+        print(f"  guarantee failed: {c['name']}: {c.get('detail', '')}".rstrip(": "))
+    return EXIT_GUARANTEE_FAILED if failed else EXIT_OK
 
 
 def _one_seed(job: tuple[str, int]) -> dict[str, Any]:
@@ -47,7 +58,8 @@ def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
     print(f"{s['scenario']} seed {s['seed']}: {s['steps']} steps, {s['sim_time']:.1f} s sim time")
     print(f"  goals reached at [s]: {goals}; route done: {s['route_done']}")
     print(f"  bridge (eq. 13) at every step: {s['bridge_every_step']}"
-          f" ({s['bridge_broken_steps']} steps broken); chain epochs: {s['chain_epochs']}")
+          f" ({s['bridge_broken_steps']} steps broken); chains in force: {s['chain_epochs']}"
+          " (distinct chain epochs)")
     print(f"  events: {json.dumps(s['events'])}")
     print(f"  check of the log: {'all guarantees hold' if s['check_ok'] else 'FAILED'}"
           f" (manet-mesh check {out})")
@@ -56,60 +68,36 @@ def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
 
 
 def _launch(args: argparse.Namespace) -> int:
-    from manet_mesh.network.link import LinkParams
     from manet_mesh.runlog.merge import merge_run
     from manet_mesh.runner import default_out_dir, post_process
-    from manet_mesh.swarm.launcher import LaunchOptions, run_launch
+    from manet_mesh.swarm.config import load_launch_config
+    from manet_mesh.swarm.launcher import run_launch
+    from manet_mesh.swarm.options import given
+    from manet_mesh.swarm.plan import plan_launch
 
-    if args.config:
-        from manet_mesh.swarm.config import load_launch_config
-
-        for key, value in load_launch_config(args.config).items():
-            if getattr(args, key) == LAUNCH_DEFAULTS[key]:  # the command line wins
-                setattr(args, key, value)
-    sc = load_scenario(args.scenario)
-    if args.seed is not None:
-        sc = sc.with_seed(args.seed)
-    try:
-        link = LinkParams(tc=args.tc, jitter=args.jitter, jitter_kind=args.jitter_kind,
-                          loss=args.loss, los=args.los)
-    except ValueError as exc:
-        print(f"manet-mesh launch: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    warning = link.tc + link.jitter >= sc.T
-    if warning:
-        print(f"manet-mesh launch: warning: T_c + jitter = {link.tc + link.jitter:g} s >= "
-              f"T = {sc.T:g} s (the paper requires T > T_c)", file=sys.stderr)
-    initial_positions(sc)  # refuse an impossible start before any process starts
-    out = Path(args.out) if args.out else default_out_dir(sc)
-    if args.chain == "election" and args.clock == "lockstep" and (
-            link.loss > 0 or link.worst_delay() >= sc.T):
-        print("manet-mesh launch: --chain election with --clock lockstep runs each round "
-              "within one step: it needs --loss 0 and T_c + jitter < T; use --clock realtime "
-              "for a lossy or slow radio, or --chain supervisor", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    try:  # scheduled faults: refused before any process starts, naming the option
-        from manet_mesh.swarm.faults import parse_fault, validate
-
-        faults = tuple([parse_fault("kill", k) for k in args.kill or []]
-                       + [parse_fault("pause", k) for k in args.pause or []])
-        validate(faults, [n.name for n in sc.nodes], clock=args.clock,
-                 duration=args.duration if args.duration is not None else sc.duration)
-    except ValueError as exc:
-        print(f"manet-mesh launch: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    opts = LaunchOptions(clock=args.clock, speed=args.speed, link=link, duration=args.duration,
-                         chain=args.chain, faults=faults)
-    status, la = run_launch(sc, out, opts)
+    config = load_launch_config(args.config) if args.config else {}
+    plan = plan_launch(load_scenario(args.scenario), config, given(args))
+    for w in plan.warnings:
+        print(f"manet-mesh launch: warning: {w}", file=sys.stderr)
+    out = Path(args.out) if args.out else default_out_dir(plan.scenario)
+    status, la = run_launch(plan, out)
+    if status == EXIT_INTERRUPTED:
+        return status
     if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
         print("manet-mesh launch: no node log was written", file=sys.stderr)
-        return status or 1
+        return EXIT_RUN_FAILED
     report = merge_run(out, extra_events=la.events)
     if report.truncated:
-        print(f"  truncated node logs (recovered up to the cut): {report.truncated}")
+        cut = ", ".join(str(p) for p in report.truncated)
+        print(f"  truncated node logs (recovered up to the cut): {cut}")
     summary = post_process(out, plots=not args.no_plots)
     _print_summary(summary, out, not args.no_plots)
-    return status
+    verdict = _verdict(out)
+    if status != 0:
+        print("manet-mesh launch: a node process failed (see OUT/nodes/*.stderr)",
+              file=sys.stderr)
+        return EXIT_RUN_FAILED
+    return verdict
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -134,13 +122,19 @@ def _sweep(args: argparse.Namespace) -> int:
     if failed:
         print(f"  failed seeds: {failed}")
     print(f"  wrote {out}/sweep.json")
-    return 0
+    return EXIT_GUARANTEE_FAILED if failed else EXIT_OK
 
 
 def _check(args: argparse.Namespace) -> int:
-    from manet_mesh.analysis.check import main_check
+    from manet_mesh.analysis.check import check_run
 
-    return main_check(args.run_dir)
+    try:
+        report = check_run(args.run_dir)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"manet-mesh check: bad input: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(report.format())
+    return EXIT_OK if report.ok else EXIT_GUARANTEE_FAILED
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -157,14 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_sim)
     p = sub.add_parser("launch", help="the swarm as separate processes over Zenoh")
     p.add_argument("scenario", help=scen_help)
-    add_run_options(p)
-    p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
-    p.add_argument("--config", help="launch config: a name in deploy/ or a TOML path")
-    p.add_argument("--kill", action="append", metavar="NAME@T",
-                   help="SIGKILL node NAME at sim time T [s] (repeatable)")
-    p.add_argument("--pause", action="append", metavar="NAME@T+D",
-                   help="SIGSTOP node NAME at sim time T, SIGCONT D sim seconds later: a "
-                        "stalled peer (real time only; repeatable)")
+    p.add_argument("--config", help="launch config: a name in deploy/ or a TOML path; flags "
+                                    "given on the command line win over it")
+    add_flags(p, "launch")
     p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_launch)
@@ -188,15 +177,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"manet-mesh: bad input: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except InitialisationError as exc:
-        print(f"manet-mesh: {exc}", file=sys.stderr)
+    except (InitialisationError, OptionError) as exc:
+        print(f"manet-mesh {args.command}: bad input: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("manet-mesh: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except RuntimeError as exc:
-        print(f"manet-mesh: {exc}", file=sys.stderr)
-        return 1
+        print(f"manet-mesh {args.command}: the run failed: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ def test_kill_9_mid_chain_antenna_new_epoch_within_2_s(tmp_path: Path) -> None:
         victim = str(order[3])
         run = json.loads((tmp_path / "run.json").read_text())
         os.kill(pids_of(tmp_path)[victim], signal.SIGKILL)
-        t_kill = (time.time() - run["t0_wall"]) * run["speed"]  # [sim s]
+        t_kill = (time.time() - run["t0_wall"]) * run["options"]["speed"]  # [sim s]
         out, _ = proc.communicate(timeout=400)
         assert proc.returncode == 0, out.decode(errors="replace")[-2000:]
     after = [c for c in _chains(base_log) if float(c["t"]) >= t_kill - 0.3]

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from manet_mesh.network.link import LinkModel, LinkParams, warn_if_tc_exceeds
+from manet_mesh.network.link import LinkModel, LinkParams
 from manet_mesh.network.radio import radio_graph
 
 NAMES = ("base", "antenna-1", "antenna-2", "agent")
@@ -343,7 +343,7 @@ def test_tc_warning() -> None:
     assert LinkParams(tc=0.2, jitter=0.03, jitter_kind="normal").warn_if_tc_exceeds(0.3) is None
     w = LinkParams(tc=0.2, jitter=0.04, jitter_kind="normal").warn_if_tc_exceeds(0.3)
     assert w is not None and "3 sigma" in w
-    assert warn_if_tc_exceeds(LinkParams(tc=1.0), 0.3) is not None
+    assert LinkParams(tc=1.0).warn_if_tc_exceeds(0.3) is not None
     with pytest.raises(ValueError, match="control step T"):
         LinkParams().warn_if_tc_exceeds(0.0)
 

@@ -13,7 +13,8 @@ from manet_mesh.runlog.merge import merge_run
 from manet_mesh.runlog.reader import read_run
 from manet_mesh.scenario import load_scenario
 from manet_mesh.sim import simulate
-from manet_mesh.swarm.launcher import LaunchOptions, run_launch
+from manet_mesh.swarm.launcher import run_launch
+from manet_mesh.swarm.plan import plan_launch
 
 
 def _alive(pid: int) -> bool:
@@ -29,8 +30,8 @@ def _alive(pid: int) -> bool:
 @pytest.fixture(scope="module")
 def lockstep_two_walls(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
     out = tmp_path_factory.mktemp("lockstep")
-    status, la = run_launch(load_scenario("two-walls"), out,
-                            LaunchOptions(clock="lockstep", chain="supervisor", progress=False))
+    status, la = run_launch(plan_launch(load_scenario("two-walls"), {
+        "clock": "lockstep", "chain": "supervisor", "progress": "none"}), out)
     merge_run(out, extra_events=la.events)
     return out, status
 
@@ -69,8 +70,8 @@ def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path,
     open-field-unreachable stretches the chain to its limit: it differed at two steps while
     the election walked changes at r_max and the supervisor at r_max - 2 v_max T.
     """
-    status, la = run_launch(load_scenario(name), tmp_path,
-                            LaunchOptions(clock="lockstep", chain="election", progress=False))
+    status, la = run_launch(plan_launch(load_scenario(name), {
+        "clock": "lockstep", "chain": "election", "progress": "none"}), tmp_path)
     assert status == 0
     merge_run(tmp_path, extra_events=la.events)
     run = read_run(tmp_path)
@@ -104,11 +105,10 @@ def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int
 def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
     """Issue acceptance run: real time at 4x, T_c = 50 ms; the log's guarantees all hold."""
     from manet_mesh.analysis.check import check_run
-    from manet_mesh.network.link import LinkParams
 
-    status, la = run_launch(load_scenario("two-walls"), tmp_path,
-                            LaunchOptions(clock="realtime", speed=4.0, chain="election",
-                                          link=LinkParams(tc=0.05), progress=False))
+    status, la = run_launch(plan_launch(load_scenario("two-walls"), {
+        "clock": "realtime", "speed": 4.0, "chain": "election", "tc": 0.05,
+        "progress": "none"}), tmp_path)
     assert status == 0
     merge_run(tmp_path, extra_events=la.events)
     report = check_run(tmp_path)

@@ -6,7 +6,8 @@ import queue
 import time
 
 from manet_mesh.swarm.launcher import free_port
-from manet_mesh.swarm.transport import Inbound, Transport
+from manet_mesh.swarm.bus import Inbound
+from manet_mesh.swarm.transport import Transport
 
 
 def _next_alive(tr: Transport, deadline: float) -> Inbound | None:
@@ -26,7 +27,7 @@ def test_asking_again_for_live_tokens_reports_them_as_alive_items() -> None:
           Transport("t-run", "agent", "inc1", listen="tcp/127.0.0.1:0", connect=[hub]) as tr):
         first = _next_alive(tr, time.monotonic() + 10.0)  # the subscriber's history
         assert first is not None
-        assert {tr.member_of(first.key)} <= {("base", "inc0"), ("agent", "inc1")}
+        assert {tr.keys.member_of(first.key)} <= {("base", "inc0"), ("agent", "inc1")}
         for _ in range(100):  # drain what the history (and any late declaration) delivered
             if _next_alive(tr, time.monotonic() + 0.5) is None:
                 break
@@ -34,5 +35,5 @@ def test_asking_again_for_live_tokens_reports_them_as_alive_items() -> None:
         seen: set[tuple[str, str] | None] = set()
         deadline = time.monotonic() + 10.0
         while ("base", "inc0") not in seen and (item := _next_alive(tr, deadline)):
-            seen.add(tr.member_of(item.key))
+            seen.add(tr.keys.member_of(item.key))
         assert ("base", "inc0") in seen

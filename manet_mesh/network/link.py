@@ -299,7 +299,3 @@ class LinkModel:
                 msgs.append(f"{src} -> {dst}: {w}")
         return "; ".join(msgs) if msgs else None
 
-
-def warn_if_tc_exceeds(params: LinkParams, T: float) -> str | None:
-    """Module-level form of `LinkParams.warn_if_tc_exceeds` (the paper requires T > T_c)."""
-    return params.warn_if_tc_exceeds(T)

@@ -13,6 +13,10 @@
   more late (it was paused, or starved of CPU) does not replay the steps it missed, as a
   real controller would not: it logs them held still (the robot stood while nothing drove
   it), says so in a `steps_skipped` event, and goes on from the current step.
+
+A clock decides *when*; what a step does is the node process's (the `Steppable` interface
+below, which NodeProcess provides).  The wall clock is injected (`Wall`), so a test can drive
+the real-time stepper on a fake one, deterministically.
 """
 
 from __future__ import annotations
@@ -22,30 +26,77 @@ import os
 import signal
 import time
 import uuid
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import Any, Protocol
 
 from manet_mesh.sim import stop_now
 
-if TYPE_CHECKING:
-    from manet_mesh.swarm.process import NodeProcess
+
+class Wall(Protocol):
+    def time(self) -> float: ...  # [s since epoch]
+
+    def monotonic(self) -> float: ...  # [s]
 
 
-def run_lockstep(proc: NodeProcess) -> None:
+class SystemWall:
+    def time(self) -> float:
+        return float(time.time())
+
+    def monotonic(self) -> float:
+        return float(time.monotonic())
+
+
+class Steppable(Protocol):
+    """What the clocks drive: the step methods and state of a node process."""
+
+    cfg: Any  # NodeConfig: name, scenario, step_timeout, t0_wall, kill_at
+    opts: Any  # RunOptions
+    wall: Wall
+    stopping: bool
+    t: float
+    duration: float
+    is_base: bool
+    node: Any  # manet_mesh.node.Node
+    election: Any  # ElectionPort | None
+    live: dict[str, str]
+    names: list[str]
+    poses: dict[int, dict[str, Any]]
+    latest: dict[str, Any]
+    chains: dict[int, Any]
+    seen_all: bool
+    log: Any
+
+    def pump(self, until_wall: float, done: Callable[[], bool] | None = None) -> None: ...
+    def send_pose(self, step: int, t: float) -> None: ...
+    def schedule(self, pose: Any, x: float, y: float) -> None: ...
+    def release(self, now: float) -> None: ...
+    def supervise(self, step: int, t: float, poses: dict[str, Any]) -> None: ...
+    def publish_chain(self, applies: int, t: float, view: Any) -> None: ...
+    def adopt(self, msg: Any) -> None: ...
+    def control(self, step: int, t: float, deadline_missed: bool) -> None: ...
+    def election_tick(self, now: float) -> None: ...
+    def hold_still(self, steps: range, phase: float) -> None: ...
+    def alive(self) -> frozenset[str]: ...
+
+
+# -- lockstep -------------------------------------------------------------------------------
+def run_lockstep(proc: Steppable) -> None:
     sc = proc.cfg.scenario
     steps = math.floor(proc.duration / sc.T + 1e-9) + 1
     port = proc.election
+    kill_at = proc.cfg.kill_at
     for k in range(steps):
         if proc.stopping:
             return
         t = k * sc.T
         proc.t = t
-        if proc.cfg.kill_at is not None and t >= proc.cfg.kill_at - 1e-9:
-            _kill_self(proc, k, t)
-        proc.send(proc.pose_msg(k, t))
-        deadline = time.monotonic() + proc.cfg.step_timeout
+        if kill_at is not None and t >= kill_at - 1e-9:
+            _kill_self(proc, k, t, kill_at)
+        proc.send_pose(k, t)
+        deadline = proc.wall.monotonic() + proc.cfg.step_timeout
         # Election: the chain of step k+1 is elected from the poses of step k, which every
         # node must feed to its protocol first: so wait for the poses, tick, then the chain.
-        phase1 = _poses_done if port is not None else _barrier_done
+        phase1 = poses_done if port is not None else barrier_done
         proc.pump(deadline, lambda k=k, f=phase1: f(proc, k))  # type: ignore[misc]
         if proc.stopping:
             return
@@ -66,21 +117,21 @@ def run_lockstep(proc: NodeProcess) -> None:
         if proc.is_base:  # publishes the chain for step k+1 (and, at k = 0, for step 0)
             proc.supervise(k, t, here)
             if port is not None and k + 1 < steps:
-                _elect_for_next_step(proc, k, t)
+                _elect_for_next_step(proc, k, t, deadline)
         elif port is not None:
-            port.tick(t)
-            proc.pump(deadline, lambda k=k: _chain_done(proc, k))  # type: ignore[misc]
+            proc.election_tick(t)
+            proc.pump(deadline, lambda k=k: chain_done(proc, k))  # type: ignore[misc]
             if proc.stopping:
                 return
-            if not _chain_done(proc, k):
+            if not chain_done(proc, k):
                 raise TimeoutError(f"{proc.cfg.name}: no chain for step {k}")
         if k in proc.chains:
             proc.adopt(proc.chains.pop(k))
         proc.control(k, t, False)
-        proc.log.maybe_flush(time.time())
+        proc.log.maybe_flush(proc.wall.monotonic())
 
 
-def _elect_for_next_step(proc: NodeProcess, k: int, t: float) -> None:
+def _elect_for_next_step(proc: Steppable, k: int, t: float, deadline: float) -> None:
     """Lockstep base: run this step's round to its end, then mark the step with it.
 
     The round itself runs over the modelled radio, hop by hop; the ChainMsg that follows is
@@ -89,107 +140,106 @@ def _elect_for_next_step(proc: NodeProcess, k: int, t: float) -> None:
     deterministic.  The chain is logged when it applies (at step k+1), like the supervisor's.
     """
     port = proc.election
-    assert port is not None
-    election = port.node
-    port.tick(t)
-    deadline = time.monotonic() + proc.cfg.step_timeout
-
-    def lost_member() -> bool:  # a member of the round in progress left the mesh
-        return election.round is not None and any(
-            m not in proc.live for m in election.round.members)
-
-    for _ in range(len(proc.names)):  # each retry drops a lost member: bounded
-        proc.pump(deadline, lambda: election.round is None or lost_member())
-        if election.round is None or not lost_member():
-            break
-        # The protocol sees the new liveliness set, abandons the round and starts one without
-        # the lost member, at the same sim time (liveliness only starts rounds, I6).
-        port.tick(t)
-    if election.round is not None:
-        raise TimeoutError(f"base: election round of step {k} did not end")
-    d = port.elected
-    if d is None:
-        raise TimeoutError(f"base: no chain elected at step {k}")
+    d = port.decide_for_next_step(k, t, proc.node.pos, proc.node.known, proc.alive,
+                                  lambda done: proc.pump(deadline, done))
     view = port.view_of(d)
     if k == 0:  # the first chain is also the one for step 0 (the start formed it)
         proc.publish_chain(0, t, view)
         proc.adopt(proc.chains.pop(0))
     elif d.epoch != proc.chains[k].epoch:  # logged when it applies, like the supervisor's
+        reason = f"elected ({port.how(d)})"
         proc.log.event(t + proc.cfg.scenario.T, "base", "chain_changed",
-                       f"epoch {d.epoch}: elected ({port.how(d)})")
+                       f"epoch {d.epoch}: {reason}", epoch=d.epoch, reason=reason)
     proc.publish_chain(k + 1, t, view)
 
 
-def _poses_done(proc: NodeProcess, k: int) -> bool:
+def poses_done(proc: Steppable, k: int) -> bool:
     got = proc.poses.get(k, {})
     return not any(n not in got for n in proc.live if n != proc.cfg.name and n in proc.names)
 
 
-def _chain_done(proc: NodeProcess, k: int) -> bool:
+def chain_done(proc: Steppable, k: int) -> bool:
     base_alive = "base" in proc.live or proc.is_base
     return proc.is_base or not base_alive or k in proc.chains
 
 
-def _barrier_done(proc: NodeProcess, k: int) -> bool:
-    return _poses_done(proc, k) and _chain_done(proc, k)
+def barrier_done(proc: Steppable, k: int) -> bool:
+    return poses_done(proc, k) and chain_done(proc, k)
 
 
-def run_realtime(proc: NodeProcess) -> None:
-    sc = proc.cfg.scenario
-    period = sc.T / proc.cfg.speed  # [wall s]
-    phase = (int(uuid.uuid5(uuid.NAMESPACE_DNS, proc.cfg.name)) % 1000) / 1000 * sc.T  # [s]
-    k = 0
-    while not proc.stopping:
-        t = k * sc.T + phase
+def _kill_self(proc: Steppable, k: int, t: float, kill_at: float) -> None:
+    """`launch --kill` in lockstep: die as a SIGKILL would take it, before step k."""
+    spec = f"--kill {proc.cfg.name}@{kill_at:g}"
+    proc.log.event(t, proc.cfg.name, "fault_injected",
+                   f"SIGKILL ({spec}), by itself before step {k}: lockstep kills land on a step",
+                   fault=spec, signal="SIGKILL")
+    proc.log.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+# -- real time ------------------------------------------------------------------------------
+class RealtimeStepper:
+    """Which step is due when, and running it; the loop around it waits (run_realtime) or a
+    test driver advances a fake wall clock to `next_wake()`."""
+
+    def __init__(self, proc: Steppable) -> None:
+        self.proc = proc
+        sc = proc.cfg.scenario
+        self.T = sc.T  # [s]
+        self.period = sc.T / proc.opts.speed  # [wall s]
+        self.phase = (int(uuid.uuid5(uuid.NAMESPACE_DNS, proc.cfg.name)) % 1000) / 1000 * sc.T
+        self.k = 0
+
+    def next_t(self) -> float:
+        """Sim time of the next step [s]."""
+        return float(self.k * self.T + self.phase)
+
+    def next_wake(self) -> float:
+        """Wall time of the next step [s since epoch]."""
+        return float(self.proc.cfg.t0_wall + self.next_t() / self.proc.opts.speed)
+
+    def step(self) -> bool:
+        """Run the step that is due now (or, woken a step or more late, skip to the current
+        one, holding still through the missed ones).  False when the run is over."""
+        proc = self.proc
+        t = self.next_t()
         if t > proc.duration:
-            return
-        wake = proc.cfg.t0_wall + t / proc.cfg.speed
-        proc.pump(time.monotonic() + max(0.0, wake - time.time()))
-        late = time.time() - wake
-        if late >= period and k > 0:
-            missed = int(late / period)  # whole steps behind [1]
-            _hold_through(proc, k, missed, phase)
-            k += missed
-            t = k * sc.T + phase
+            return False
+        late = proc.wall.time() - self.next_wake()
+        if late >= self.period and self.k > 0:
+            missed = int(late / self.period)  # whole steps behind [1]
+            proc.hold_still(range(self.k, self.k + missed), self.phase)
+            self.k += missed
+            t = self.next_t()
             if t > proc.duration:
-                return
-            late -= missed * period
+                return False
+            late -= missed * self.period
         proc.t = t
         proc.release(t)
         agent = proc.latest.get("agent")
         done_at = proc.node.done_at if proc.cfg.name == "agent" or agent is None else (
             agent.done_at)
-        if stop_now(done_at, t, sc.linger):
-            return
-        proc.send(proc.pose_msg(k, t))
-        if proc.election is not None:
-            proc.election.tick(t)
+        if stop_now(done_at, t, proc.cfg.scenario.linger):
+            return False
+        proc.send_pose(self.k, t)
+        proc.election_tick(t)
         if proc.is_base:
             others = {n: p for n, p in proc.latest.items() if n in proc.live}
             proc.seen_all = proc.seen_all or all(
                 n in others for n in proc.names if n != proc.cfg.name)
             if proc.seen_all:  # judge the bridge once every node has been heard of
-                proc.supervise(k, t, others)
-        proc.control(k, t, late > period / 2)
-        proc.log.maybe_flush(time.time())
-        k += 1
+                proc.supervise(self.k, t, others)
+        proc.control(self.k, t, late > self.period / 2)
+        proc.log.maybe_flush(proc.wall.monotonic())
+        self.k += 1
+        return True
 
 
-def _hold_through(proc: NodeProcess, k: int, missed: int, phase: float) -> None:
-    """Steps k .. k + missed - 1 were not run in time: log them held still, not replayed."""
-    sc, nd = proc.cfg.scenario, proc.node
-    for j in range(k, k + missed):
-        proc.log.state(j * sc.T + phase, j, nd.name, nd.kind, nd.pos, (0.0, 0.0), ())
-    nd.vel = (0.0, 0.0)
-    proc.log.event(k * sc.T + phase, proc.cfg.name, "steps_skipped",
-                   f"woke {missed * sc.T:.2f} s of sim time late: steps {k}..{k + missed - 1} "
-                   "held still, not replayed")
-
-
-def _kill_self(proc: NodeProcess, k: int, t: float) -> None:
-    """`launch --kill` in lockstep: die as a SIGKILL would take it, before step k."""
-    proc.log.event(t, proc.cfg.name, "fault_injected",
-                   f"SIGKILL (--kill {proc.cfg.name}@{proc.cfg.kill_at:g}), by itself before "
-                   f"step {k}: lockstep kills land on a step")
-    proc.log.flush()
-    os.kill(os.getpid(), signal.SIGKILL)
+def run_realtime(proc: Steppable) -> None:
+    stepper = RealtimeStepper(proc)
+    while not proc.stopping:
+        if stepper.next_t() > proc.duration:
+            return
+        proc.pump(proc.wall.monotonic() + max(0.0, stepper.next_wake() - proc.wall.time()))
+        if proc.stopping or not stepper.step():
+            return

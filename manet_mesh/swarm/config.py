@@ -1,7 +1,9 @@
-"""Launch configurations (deploy/*.toml): named sets of `manet-mesh launch` options.
+"""Launch configurations (deploy/*.toml): named sets of run options.
 
-A file gives defaults for the command-line options; flags given on the command line win.
-Validated like scenarios: an unknown or mistyped key is an error naming the file and field.
+A file sets any run option of the registry (manet_mesh.swarm.options) in a `[launch]` table;
+a flag given on the command line wins over it, even when it equals the built-in default.
+Checked like scenarios, before anything starts: every unknown key (with a did-you-mean) and
+every bad value is reported at once, naming the file and the key.
 """
 
 from __future__ import annotations
@@ -10,35 +12,46 @@ from pathlib import Path
 from typing import Any
 
 from manet_mesh.scenario import ScenarioError, read_toml
+from manet_mesh.swarm.options import declared, options_from_table
 
 DEPLOY_DIR = Path(__file__).resolve().parents[2] / "deploy"
-FIELDS: dict[str, tuple[type, ...]] = {
-    "clock": (str,), "speed": (int, float), "tc": (int, float), "jitter": (int, float),
-    "jitter_kind": (str,), "loss": (int, float), "los": (bool,), "duration": (int, float),
-    "seed": (int,), "chain": (str,),
-}
-CHOICES = {"clock": ("lockstep", "realtime"), "jitter_kind": ("constant", "uniform", "normal"),
-           "chain": ("supervisor", "election")}
 
 
-def load_launch_config(name_or_path: str) -> dict[str, Any]:
-    """The options of a config file (a path, or a name in deploy/ without .toml)."""
+def config_path(name_or_path: str) -> Path:
+    """A path as given, or a name in deploy/ without .toml."""
     path = Path(name_or_path)
     if not path.exists() and not path.suffix:
         path = DEPLOY_DIR / f"{name_or_path}.toml"
+    return path
+
+
+def load_launch_config(name_or_path: str) -> dict[str, Any]:
+    """The checked options of a config file (only the keys it sets)."""
+    path = config_path(name_or_path)
+    source = str(path)
     data = read_toml(path)
+    problems: list[tuple[str, str]] = []
     launch = data.get("launch")
-    if not isinstance(launch, dict) or set(data) - {"launch", "description"}:
-        raise ScenarioError(str(path), "launch", "expected a [launch] table (and an optional "
-                                                 "description)")
-    for key, value in launch.items():
-        if key not in FIELDS:
-            raise ScenarioError(str(path), f"launch.{key}",
-                                f"unknown option; expected one of {', '.join(FIELDS)}")
-        kinds = FIELDS[key]
-        if (isinstance(value, bool) and bool not in kinds) or not isinstance(value, kinds):
-            raise ScenarioError(str(path), f"launch.{key}", f"wrong type {type(value).__name__}")
-        if key in CHOICES and value not in CHOICES[key]:
-            raise ScenarioError(str(path), f"launch.{key}",
-                                f"expected one of {', '.join(CHOICES[key])}, got {value!r}")
-    return dict(launch)
+    options: dict[str, Any] = {}
+    if not isinstance(launch, dict):
+        problems.append(("launch", "expected a [launch] table of run options"))
+    else:
+        options, more = options_from_table(launch)
+        problems += more
+    option_names = {d.name for d in declared()}
+    for key in sorted(set(data) - {"launch", "description"}):
+        problems.append((key, "a run option belongs in the [launch] table" if key in option_names
+                         else "unknown key; a config file holds a [launch] table and an "
+                              "optional description"))
+    if problems:
+        raise config_error(source, problems)
+    return options
+
+
+def config_error(source: str, problems: list[tuple[str, str]]) -> ScenarioError:
+    """One error for every problem of a file (ScenarioError: the CLI reports it as bad input)."""
+    err = ScenarioError(source, *problems[0])
+    if len(problems) > 1:
+        lines = "\n".join(f"  field '{f}': {e}" for f, e in problems)
+        err.args = (f"{source}: {len(problems)} problems:\n{lines}",)
+    return err

@@ -21,28 +21,16 @@ import subprocess
 import sys
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from manet_mesh.network.link import LinkParams
-from manet_mesh.scenario import Scenario
-from manet_mesh.swarm.faults import Action, Fault, FaultSchedule
+from manet_mesh.swarm.faults import Action, FaultSchedule
+from manet_mesh.swarm.options import node_argv, to_json
+from manet_mesh.swarm.plan import LaunchPlan
 
 GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
-
-
-@dataclass
-class LaunchOptions:
-    clock: str = "lockstep"
-    speed: float = 1.0
-    link: LinkParams = field(default_factory=LinkParams)
-    duration: float | None = None
-    startup_timeout: float = 120.0  # [wall s]
-    chain: str = "election"  # "election" | "supervisor"
-    progress: bool = True
-    faults: tuple[Fault, ...] = ()  # validated against the scenario (faults.validate)
 
 
 @dataclass
@@ -71,9 +59,10 @@ def module_of(name: str) -> str:
 
 
 class Launcher:
-    def __init__(self, scenario: Scenario, out: Path, opts: LaunchOptions) -> None:
-        self.sc, self.out, self.opts = scenario, out, opts
-        self.run_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+    def __init__(self, plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0) -> None:
+        self.plan, self.sc, self.out, self.opts = plan, plan.scenario, out, plan.options
+        self.startup_timeout = startup_timeout  # [wall s]
+        self.run_id = f"{self.sc.name}-{uuid.uuid4().hex[:8]}"
         self.port = free_port()
         self.hub = f"tcp/127.0.0.1:{self.port}"
         self.children: list[Child] = []
@@ -84,28 +73,19 @@ class Launcher:
         self.killed_at: dict[str, float] = {}  # by a scheduled --kill, at sim t [s]
 
     def _argv(self, name: str, t0: float) -> list[str]:
-        o, lk = self.opts, self.opts.link
         argv = [sys.executable, "-m", module_of(name), "--scenario", self.sc.source,
-                "--seed", str(self.sc.seed), "--run-id", self.run_id,
-                "--run-dir", str(self.out), "--clock", o.clock, "--speed", str(o.speed),
-                "--t0", repr(t0), "--tc", repr(lk.tc), "--jitter", repr(lk.jitter),
-                "--jitter-kind", lk.jitter_kind, "--loss", repr(lk.loss),
+                "--run-id", self.run_id, "--run-dir", str(self.out), "--t0", repr(t0),
                 "--parent-pid", str(os.getpid()),
-                "--startup-timeout", repr(o.startup_timeout), "--chain", o.chain]
-        if lk.los:
-            argv.append("--los")
-        if o.duration is not None:
-            argv += ["--duration", repr(o.duration)]
+                "--startup-timeout", repr(self.startup_timeout), *node_argv(self.opts)]
         if name == "base":
             argv += ["--listen", self.hub]
         else:
             argv += ["--connect", self.hub]
         if name.startswith("antenna-"):
             argv += ["--name", name]
-        if o.clock == "lockstep":  # the node kills itself on the step: see NodeConfig.kill_at
-            for f in o.faults:
+        if self.opts.clock == "lockstep":  # the node kills itself on the step (kill_step)
+            for f in self.plan.faults:
                 if f.kind == "kill" and f.node == name:
-                    argv += ["--kill-at", repr(f.at)]
                     self.killed_at[name] = math.ceil(f.at / self.sc.T - 1e-9) * self.sc.T
         return argv
 
@@ -119,9 +99,8 @@ class Launcher:
         with (self.out / "run.json").open("w") as fh:
             json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
                        "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
-                       "seed": self.sc.seed, "clock": self.opts.clock,
-                       "speed": self.opts.speed, "link": self.opts.link.__dict__,
-                       "chain": self.opts.chain, "t0_wall": t0}, fh, indent=2)
+                       "scenario_source": self.sc.source, "seed": self.sc.seed,
+                       "options": to_json(self.opts), "t0_wall": t0}, fh, indent=2)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
         for spec in self.sc.nodes:
@@ -188,11 +167,14 @@ class Launcher:
         self.poll()
 
 
-def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int, Launcher]:
-    """Start the swarm, watch it to the end, stop it on every path.  Returns (status, launcher)."""
+def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
+               ) -> tuple[int, Launcher]:
+    """Start the swarm, watch it to the end, stop it on every path.  Returns (status,
+    launcher): 0 the run ended, 1 a node exited with an error, 130 interrupted."""
     from manet_mesh.swarm.monitor import Monitor
 
-    la = Launcher(scenario, out, opts)
+    opts, scenario = plan.options, plan.scenario
+    la = Launcher(plan, out, startup_timeout=startup_timeout)
     previous = signal.getsignal(signal.SIGTERM)
 
     def on_term(signum: int, frame: FrameType | None) -> None:
@@ -204,8 +186,8 @@ def run_launch(scenario: Scenario, out: Path, opts: LaunchOptions) -> tuple[int,
         la.start()
         # real time: the launcher signals at the wall time of T; lockstep kills are the
         # nodes' own (NodeConfig.kill_at; validate() refuses a lockstep pause)
-        faults = FaultSchedule(opts.faults if opts.clock == "realtime" else ())
-        with Monitor(la.run_id, la.hub, scenario, enabled=opts.progress) as mon:
+        faults = FaultSchedule(plan.faults if opts.clock == "realtime" else ())
+        with Monitor(la.run_id, la.hub, scenario, progress=opts.progress) as mon:
             while la.poll():
                 mon.update(timeout=0.02 if faults.pending else 0.5)  # [wall s]
                 if faults.pending:

@@ -24,18 +24,19 @@ from manet_mesh.wire import ChainMsg, Pose, Reject, decode
 
 
 class Monitor:
-    def __init__(self, run_id: str, hub: str, scenario: Scenario, *, enabled: bool,
-                 show: bool = True) -> None:
+    def __init__(self, run_id: str, hub: str, scenario: Scenario, *,
+                 progress: str = "auto") -> None:
+        """progress: "bar" redraws one line in place, "lines" prints one every 5 s, "auto"
+        picks bar on a terminal and lines otherwise, "none" does not even listen."""
         self.sc = scenario
         self.names = [n.name for n in scenario.nodes]
-        self.enabled = enabled  # listen to the swarm
-        self.show = show  # ... and print the progress line
+        self.enabled = progress != "none"  # listen to the swarm
         self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12], listen="tcp/127.0.0.1:0",
                             connect=[hub], member=False)
         self.poses: dict[str, Pose] = {}
         self.chain: ChainMsg | Commit | None = None
         self.live: set[str] = set()
-        self.tty = sys.stderr.isatty()
+        self.tty = progress == "bar" or (progress == "auto" and sys.stderr.isatty())
         self.last_print = 0.0
 
     def __enter__(self) -> Monitor:
@@ -76,11 +77,11 @@ class Monitor:
                 elif isinstance(msg, Reject):
                     continue
             else:
-                member = self.tr.member_of(item.key)
+                member = self.tr.keys.member_of(item.key)
                 if member is not None:
                     (self.live.add if item.kind == "alive" else self.live.discard)(member[0])
         now = time.monotonic()
-        if self.show and now - self.last_print >= (0.5 if self.tty else 5.0):
+        if now - self.last_print >= (0.5 if self.tty else 5.0):
             self.last_print = now
             self._print()
 
@@ -98,7 +99,7 @@ class Monitor:
             pos = np.array([self.poses[n].pos for n in self.names])
             bridge = "ok" if bridge_holds(pos, np.array([n.r_max for n in self.sc.nodes])) \
                 else "BROKEN"
-        chain = (f"epoch {self.chain.epoch}: " + ">".join(n.split("-")[-1]
+        chain = (f"chain epoch {self.chain.epoch}: " + ">".join(n.split("-")[-1]
                                                           for n in self.chain.order)
                  if self.chain else "no chain yet")
         return (f"t={t:7.1f} s  live {len(self.live)}/{len(self.names)}  bridge {bridge:6}  "
@@ -113,7 +114,7 @@ class Monitor:
         sys.stderr.flush()
 
     def finish(self) -> None:
-        if self.enabled and self.show:
+        if self.enabled:
             self._print()
             if self.tty:
                 sys.stderr.write("\n")

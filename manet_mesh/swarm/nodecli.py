@@ -1,4 +1,8 @@
-"""Argument parsing shared by the node entry points in agents/ (parsing only, at the edge)."""
+"""Argument parsing shared by the node entry points in agents/ (parsing only, at the edge).
+
+The run options come from the registry (manet_mesh.swarm.options), the same declarations as
+`manet-mesh launch`, so the launcher's `node_argv` and this parser cannot drift apart.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,8 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from manet_mesh.network.link import LinkParams
 from manet_mesh.scenario import load_scenario
-from manet_mesh.swarm.options import add_run_options
+from manet_mesh.swarm.options import add_flags, given, resolve
 from manet_mesh.swarm.process import NodeConfig
 
 
@@ -18,36 +21,30 @@ def parser(role: str) -> argparse.ArgumentParser:
     if role == "antenna":
         p.add_argument("--name", required=True, help="antenna-<i>")
     p.add_argument("--scenario", required=True, help="built-in name or TOML path")
-    p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
     p.add_argument("--run-id", required=True, help="key prefix chunk: manet/<run-id>/...")
     p.add_argument("--run-dir", required=True, type=Path, help="output directory of the run")
     p.add_argument("--listen", default="tcp/127.0.0.1:0", help="own Zenoh endpoint")
     p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to join")
-    add_run_options(p)
-    p.add_argument("--t0", type=float, default=0.0, help="realtime: wall time of sim t=0")
+    p.add_argument("--t0", type=float, default=0.0, help="realtime: wall time of sim t=0 [s]")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
-    p.add_argument("--kill-at", type=float,
-                   help="lockstep: SIGKILL this process at its first step at or after this "
-                        "sim time [s] (what `launch --kill` passes)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="wait this long for every node to come alive [wall s]")
+    add_flags(p, "node")
     return p
 
 
 def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig:
     a = parser(role).parse_args(argv)
     name = {"base": "base", "agent": "agent"}.get(role) or a.name
+    opts = resolve(given(a))
     sc = load_scenario(a.scenario)
-    if a.seed is not None:
-        sc = sc.with_seed(a.seed)
+    if opts.seed is not None:
+        sc = sc.with_seed(opts.seed)
     names = [n.name for n in sc.nodes]
     if name not in names:
         raise SystemExit(f"--name {name!r}: not a node of {sc.name} ({', '.join(names)})")
     return NodeConfig(
         name=name, scenario=sc, run_id=a.run_id, run_dir=a.run_dir, listen=a.listen,
-        connect=a.connect, clock=a.clock, speed=a.speed, t0_wall=a.t0,
-        link=LinkParams(tc=a.tc, jitter=a.jitter, jitter_kind=a.jitter_kind, loss=a.loss,
-                        los=a.los),
+        connect=a.connect, options=opts, t0_wall=a.t0,
         parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
-        duration=a.duration, startup_timeout=a.startup_timeout, chain=a.chain,
-        kill_at=a.kill_at)
+        startup_timeout=a.startup_timeout)

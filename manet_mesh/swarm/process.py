@@ -1,14 +1,15 @@
-"""One node as an OS process: its loop around manet_mesh.node.Node, over Zenoh.
+"""One node as an OS process: its loop around manet_mesh.node.Node, over a NodeTransport.
 
-Data path of one step:  Zenoh callback -> bounded queue (transport) -> decode + validate
-(wire) -> sequence filter -> link model (range, T_c, jitter, loss) -> Node.hear -> control ->
-integrate -> publish pose -> per-node MCAP log.  Remote garbage is counted, logged as a
-`malformed_message` event and dropped; it never stops the loop.
+Data path of one step:  transport callback -> bounded queue -> decode + validate (wire) ->
+sequence filter -> link model (range, T_c, jitter, loss) -> Node.hear -> control ->
+integrate -> publish pose (outbox) -> per-node MCAP log.  Remote garbage is counted, logged
+as a `malformed_message` event and dropped; it never stops the loop.
 
-The clocks that step this loop are in `manet_mesh.swarm.clocks`, the chain election's glue in
-`manet_mesh.swarm.electionport`.  With `--chain supervisor` the base hosts the paper's supervisor,
-which sees every pose (its control plane bypasses the link model, as the paper's supervisor
-sees the whole platoon); with the election (the default) the nodes elect the chain.
+When steps happen is the clock's business (clocks.py drives the step methods here); the
+chain election's glue is electionport.py; numbering and sending is the outbox's.  With
+`--chain supervisor` the base hosts the paper's supervisor, which sees every pose (its
+control plane bypasses the link model, as the paper's supervisor sees the whole platoon).
+The transport is Zenoh in a real process (main) and memory.MemoryBus in tests.
 """
 
 from __future__ import annotations
@@ -26,24 +27,24 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Literal
 
 import numpy as np
 
 from manet_mesh.control.policy import Tuning
 from manet_mesh.initial import initial_positions
-from manet_mesh.network.link import LinkModel, LinkParams
+from manet_mesh.network.link import LinkModel
 from manet_mesh.network.radio import bridge_holds
 from manet_mesh.node import ChainView, Node
 from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
-from manet_mesh.swarm.clocks import run_lockstep, run_realtime
+from manet_mesh.swarm.bus import Inbound, NodeTransport
+from manet_mesh.swarm.clocks import SystemWall, Wall, run_lockstep, run_realtime
 from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
-from manet_mesh.swarm.transport import Inbound, Transport
-from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode, encode
+from manet_mesh.swarm.options import RunOptions
+from manet_mesh.swarm.outbox import Outbox
+from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
-Clock = Literal["lockstep", "realtime"]
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
 STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
 
@@ -51,24 +52,29 @@ STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiti
 @dataclass(frozen=True)
 class NodeConfig:
     name: str
-    scenario: Scenario
+    scenario: Scenario  # with the run's seed applied
     run_id: str
     run_dir: Path
     listen: str  # own Zenoh endpoint, e.g. tcp/127.0.0.1:0
     connect: list[str]  # endpoints to connect to
-    clock: Clock = "lockstep"
-    speed: float = 1.0  # realtime: sim seconds per wall second [1]
-    link: LinkParams = field(default_factory=LinkParams)
+    options: RunOptions = field(default_factory=RunOptions)
     t0_wall: float = 0.0  # realtime: wall time of sim t = 0 [s since epoch]
     startup_timeout: float = 60.0  # wait for every node to come alive [wall s]
     step_timeout: float = 30.0  # lockstep: longest wait for one barrier [wall s]
     parent_pid: int | None = None  # exit when this process is gone
-    duration: float | None = None  # override of the scenario's duration [sim s]
-    chain: Literal["supervisor", "election"] = "election"  # who owns the virtual chain
-    # lockstep `launch --kill`: SIGKILL itself at its first step at or after this [sim s], so
-    # that the fault lands on the same step in every run (a signal from outside would land
-    # wherever the launcher's view of the swarm happens to be)
-    kill_at: float | None = None
+
+    @property
+    def kill_at(self) -> float | None:
+        """Lockstep `--kill NAME@T` of this node: it SIGKILLs itself at its first step at or
+        after T [sim s], so the fault lands on the same step in every run (a signal from
+        outside would land wherever the launcher's view of the swarm happens to be)."""
+        if self.options.clock != "lockstep":
+            return None
+        from manet_mesh.swarm.faults import parse_fault
+
+        times = [f.at for f in map(lambda k: parse_fault("kill", k), self.options.kill)
+                 if f.node == self.name]
+        return min(times) if times else None
 
 
 def _die_with_parent() -> None:
@@ -78,8 +84,12 @@ def _die_with_parent() -> None:
 
 
 class NodeProcess:
-    def __init__(self, cfg: NodeConfig, transport: Transport, log: NodeLogWriter) -> None:
+    def __init__(self, cfg: NodeConfig, transport: NodeTransport, log: NodeLogWriter,
+                 wall: Wall | None = None) -> None:
         self.cfg, self.tr, self.log = cfg, transport, log
+        self.wall = wall or SystemWall()
+        self.opts = cfg.options
+        self.lockstep = self.opts.clock == "lockstep"
         sc = cfg.scenario
         self.names = [n.name for n in sc.nodes]
         self.roster = frozenset(self.names)
@@ -89,14 +99,14 @@ class NodeProcess:
                                           float(start[self.index, 1])), Tuning())
         self.is_base = self.index == 0
         r_max = {n.name: n.r_max for n in sc.nodes}
-        self.link = LinkModel(cfg.link, sc.seed, r_max, sc.obstacles)
+        self.link = LinkModel(self.opts.link(), sc.seed, r_max, sc.obstacles)
+        self.outbox = Outbox(transport, log)
         self.seq_filter = SeqFilter()
-        self.seq = 0
         self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
         self.poses: dict[int, dict[str, Pose]] = {}  # lockstep: raw poses by step
         self.latest: dict[str, Pose] = {}  # latest raw pose per node (control plane)
         self.chains: dict[int, ChainMsg] = {}  # lockstep: by applies_step
-        self.pending: list[tuple[float, int, Pose]] = []  # (release time or step, seq, pose)
+        self.pending: list[tuple[float, int, Pose]] = []  # (release time or step, order, pose)
         self.view: ChainView | None = None
         self.rejects = 0
         self.stopping = False
@@ -108,16 +118,25 @@ class NodeProcess:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
             self.connected = True
-        self.duration = cfg.duration if cfg.duration is not None else sc.duration
-        self.election = ElectionPort(self) if cfg.chain == "election" else None
+        self.duration = self.opts.duration if self.opts.duration is not None else sc.duration
+        self.election = (ElectionPort(
+            name=cfg.name, kind=self.node.kind, names=self.names, scenario=sc,
+            options=self.opts, epoch_file=cfg.run_dir / "nodes" / "base.epoch",
+            link=self.link, outbox=self.outbox, log=log, reject=self.reject,
+            order=self.next_order, follow=self.follow_commit)
+            if self.opts.chain == "election" else None)
 
     def node_t(self) -> float:
         """Sim time now [s], for records of what happens between steps (receipts, losses,
         commits): lockstep, the step's; real time, the wall clock's (never before the step in
         progress), so that such records are not rounded down to the last step."""
-        if self.cfg.clock == "lockstep":
+        if self.lockstep:
             return self.t
-        return max(self.t, (time.time() - self.cfg.t0_wall) * self.cfg.speed)
+        return max(self.t, self.wall_sim())
+
+    def wall_sim(self) -> float:
+        """Real time: the sim time the wall clock says it is [s]."""
+        return (self.wall.time() - self.cfg.t0_wall) * self.opts.speed
 
     def next_order(self) -> int:
         """A tie-breaker for heaps: FIFO among equal release times."""
@@ -129,17 +148,18 @@ class NodeProcess:
         self.rejects += 1
         if self.rejects <= MAX_LOGGED_REJECTS:
             self.log.event(self.node_t(), self.cfg.name, "malformed_message",
-                           f"from {src or '?'}: {reason}")
+                           f"from {src or '?'}: {reason}", src=src or "?", reason=reason)
 
-    def _handle(self, item: Inbound) -> None:
+    def handle(self, item: Inbound) -> None:
+        """One item from the transport: a message, an election message, or liveliness."""
         if item.kind == "elect":
             if self.election is not None:
-                self.election.on_inbound(item)
+                self._election_inbound(item)
             return
         if item.kind != "msg":
             self._membership(item)
             return
-        key_src = self.tr.sender_of(item.key)
+        key_src = self.tr.keys.sender_of(item.key)
         msg = decode(item.payload, known_sources=self.roster, max_nodes=len(self.names))
         if isinstance(msg, Reject):
             self.reject(msg.reason, msg.src or key_src)
@@ -165,24 +185,31 @@ class NodeProcess:
         if stale is not None:
             self.reject(stale.reason, msg.src)
             return
-        lockstep = self.cfg.clock == "lockstep"
         if isinstance(msg, Pose):
             self.latest[msg.src] = msg
-            if lockstep:  # kept by step until the barrier of that step
+            if self.lockstep:  # kept by step until the barrier of that step
                 self.poses.setdefault(msg.step, {})[msg.src] = msg
             else:
                 self.schedule(msg, float(self.node.pos[0]), float(self.node.pos[1]))
         elif isinstance(msg, ChainMsg):
-            if lockstep:
+            if self.lockstep:
                 self.chains[msg.applies_step] = msg
             elif self.view is None or msg.epoch >= self.view.epoch:
                 self.adopt(msg)
         elif isinstance(msg, Bye):
             self.said_bye.add(msg.src)
+            self.log.event(self.node_t(), self.cfg.name, "peer_bye",
+                           f"{msg.src} left: {msg.reason}", peer=msg.src, reason=msg.reason)
+
+    def _election_inbound(self, item: Inbound) -> None:
+        assert self.election is not None
+        sender = self.latest.get(self.tr.keys.sender_of(item.key) or "")
+        self.election.on_inbound(item.payload, self.tr.keys.sender_of(item.key),
+                                 None if sender is None else sender.pos, self.node.pos)
 
     def _membership(self, item: Inbound) -> None:
         """A liveliness token appeared or went away."""
-        member = self.tr.member_of(item.key)
+        member = self.tr.keys.member_of(item.key)
         if member is None:
             return
         name, inc = member
@@ -192,17 +219,23 @@ class NodeProcess:
             del self.live[name]
             if name not in self.said_bye:  # a clean exit announced itself with Bye
                 self.log.event(self.node_t(), self.cfg.name, "peer_lost",
-                               f"{name} (incarnation {inc}) vanished from the mesh")
+                               f"{name} (incarnation {inc}) vanished from the mesh",
+                               peer=name, incarnation=inc)
 
     def schedule(self, pose: Pose, x: float, y: float) -> None:
         """Link model on receipt: drop, or queue for release (sim time, or lockstep step)."""
         delay = self.link.deliver(pose.src, self.cfg.name, pose.seq, pose.pos, (x, y))
+        if delay is not None:
+            why = "in range"
+        elif self.link.in_range(pose.src, self.cfg.name, pose.pos, (x, y)):
+            why = "lost"
+        else:
+            why = "out of range"
         self.log.rx(self.node_t(), pose.src, "pose", pose.seq, pose.t_send,
-                    delay is not None, "in range" if delay is not None else "out of range or lost",
-                    delay)
+                    delay is not None, why, delay)
         if delay is None:
             return
-        if self.cfg.clock == "lockstep":
+        if self.lockstep:
             release = float(pose.step + math.floor(delay / self.cfg.scenario.T + 1e-12))
         else:
             release = pose.t_send + delay
@@ -220,21 +253,45 @@ class NodeProcess:
             self.log.chain(self.node_t(), view.epoch, list(msg.order), msg.agent_link)
         self.view = view
 
+    def follow_commit(self, view: ChainView, how: str) -> None:
+        """Real time: a chain committed by the election is followed from when it arrives."""
+        if self.view is None or view != self.view:
+            order = [self.names[i] for i in view.order]
+            link = None if view.agent_link is None else self.names[view.agent_link]
+            self.log.chain(self.node_t(), view.epoch, order, link)
+            if self.is_base:
+                self.log.event(self.node_t(), "base", "chain_changed",
+                               f"epoch {view.epoch}: elected ({how})", epoch=view.epoch,
+                               reason=f"elected ({how})")
+        self.view = view
+
+    def drain(self) -> int:
+        """Handle every item already in the inbox, without waiting; how many."""
+        n = 0
+        while True:
+            try:
+                item = self.tr.inbox.get_nowait()
+            except queue.Empty:
+                return n
+            self.handle(item)
+            n += 1
+
     def pump(self, until_wall: float, done: Callable[[], bool] | None = None) -> None:
-        """Handle inbound items until the wall deadline or until `done()` holds."""
+        """Handle inbound items until the (monotonic) wall deadline or until `done()`."""
         # Election messages are handed over when the link model delivers them, not at the
         # next control step (a round is 3n + 1 hops: one step per hop would take seconds).
-        between = self.election is not None and self.cfg.clock == "realtime"
+        between = self.election is not None and not self.lockstep
         wait_cap = PUMP_WAIT if between else 0.2  # [wall s]
         while not self.stopping:
             if done is not None and done():
                 return
-            left = until_wall - time.monotonic()
+            left = until_wall - self.wall.monotonic()
             wait = min(left, wait_cap)
             if between and self.election is not None:  # and wake for its next delivery or timer
-                self.election.between((time.time() - self.cfg.t0_wall) * self.cfg.speed)
-                wake = self.cfg.t0_wall + self.election.next_wake() / self.cfg.speed
-                wait = min(wait, wake - time.time())
+                self.election.between(self.wall_sim(), self.node.pos, self.node.known,
+                                      self.alive())
+                wake = self.cfg.t0_wall + self.election.next_wake() / self.opts.speed
+                wait = min(wait, wake - self.wall.time())
             try:
                 item = self.tr.inbox.get(timeout=max(0.0, wait))
             except queue.Empty:
@@ -242,27 +299,28 @@ class NodeProcess:
                     return
                 self._check_parent()
                 continue
-            self._handle(item)
-            if time.monotonic() >= until_wall:
+            self.handle(item)
+            if self.wall.monotonic() >= until_wall:
                 return
 
     def _check_parent(self) -> None:
         if self.cfg.parent_pid is not None and os.getppid() != self.cfg.parent_pid:
             self.stopping = True
 
-    # -- outbound --------------------------------------------------------------------------
-    def send(self, msg: Pose | ChainMsg | Bye) -> None:
-        data = encode(msg)
-        self.tr.publish(data)
-        self.log.tx(self.node_t(), msg.__class__.__name__.lower(), msg.seq, len(data))
-        self.seq += 1
+    def alive(self) -> frozenset[str]:
+        """The roster members whose liveliness token is held, and this node."""
+        return frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
 
-    def pose_msg(self, step: int, t: float) -> Pose:
+    # -- the step methods the clocks drive -------------------------------------------------
+    def send_pose(self, step: int, t: float) -> None:
         nd = self.node
-        return Pose(self.cfg.name, self.seq, t, step, nd.pos, nd.vel, nd.held, nd.done_at,
-                    self.tr.incarnation)
+        self.outbox.send(Pose(self.cfg.name, 0, t, step, nd.pos, nd.vel, nd.held, nd.done_at,
+                              self.tr.incarnation))
 
-    # -- one control step (both clocks) ----------------------------------------------------
+    def election_tick(self, now: float) -> None:
+        if self.election is not None:
+            self.election.tick(now, self.node.pos, self.node.known, self.alive())
+
     def supervise(self, step: int, t: float, poses: dict[str, Pose]) -> None:
         """Base only: judge the bridge over every pose; the supervisor's chain, if it owns it."""
         pos = np.array([self.node.pos if n == self.cfg.name else
@@ -282,18 +340,20 @@ class NodeProcess:
         view, reason = self.sup.update(pos, members)
         t_next = t + self.cfg.scenario.T
         if reason is not None:
-            self.log.event(t_next, "base", "chain_changed", f"epoch {view.epoch}: {reason}")
+            self.log.event(t_next, "base", "chain_changed", f"epoch {view.epoch}: {reason}",
+                           epoch=view.epoch, reason=reason)
         self.publish_chain(step + 1, t, view)
 
     def publish_chain(self, applies: int, t: float, view: ChainView) -> None:
-        msg = ChainMsg(self.cfg.name, self.seq, t, applies, view.epoch,
+        msg = ChainMsg(self.cfg.name, 0, t, applies, view.epoch,
                        tuple(self.names[i] for i in view.order),
                        None if view.agent_link is None else self.names[view.agent_link])
-        self.send(msg)
-        if self.cfg.clock == "lockstep":
-            self.chains[applies] = msg
+        sent = self.outbox.send(msg)
+        assert isinstance(sent, ChainMsg)
+        if self.lockstep:
+            self.chains[applies] = sent
         else:  # the base follows its own decision at once
-            self.adopt(msg)
+            self.adopt(sent)
 
     def control(self, step: int, t: float, deadline_missed: bool) -> None:
         t_start = time.perf_counter()
@@ -308,32 +368,73 @@ class NodeProcess:
         ages = {self.names[j]: t - h.t for j, h in sorted(nd.known.items())}
         self.log.used(t, step, ages, list(out.active), compute_us, deadline_missed)
         for ev in out.events:
-            self.log.event(ev.t, ev.node, ev.kind, ev.detail)
+            self.log.event(ev.t, ev.node, ev.kind, ev.detail, **dict(ev.fields))
         nd.integrate()
+
+    def hold_still(self, steps: range, phase: float) -> None:
+        """Real time: steps not run in time are logged held still, not replayed."""
+        sc, nd = self.cfg.scenario, self.node
+        for j in steps:
+            self.log.state(j * sc.T + phase, j, nd.name, nd.kind, nd.pos, (0.0, 0.0), ())
+        nd.vel = (0.0, 0.0)
+        self.log.event(steps.start * sc.T + phase, self.cfg.name, "steps_skipped",
+                       f"woke {len(steps) * sc.T:.2f} s of sim time late: steps "
+                       f"{steps.start}..{steps.stop - 1} held still, not replayed",
+                       first_step=steps.start, count=len(steps))
+
+    def members_missing(self) -> list[str]:
+        return sorted(set(self.names) - set(self.live) - {self.cfg.name})
 
     def wait_for_members(self) -> None:
         """Until every node's liveliness token is seen, asking the mesh again now and then."""
-        deadline = time.monotonic() + self.cfg.startup_timeout
-        asked = time.monotonic()  # the subscriber's history was the first ask [wall s]
-        while not self.stopping and not set(self.names) <= set(self.live) | {self.cfg.name}:
-            now = time.monotonic()
+        deadline = self.wall.monotonic() + self.cfg.startup_timeout
+        asked = self.wall.monotonic()  # the subscriber's history was the first ask [wall s]
+        while not self.stopping and self.members_missing():
+            now = self.wall.monotonic()
             if now > deadline:
-                missing = sorted(set(self.names) - set(self.live) - {self.cfg.name})
-                raise TimeoutError(f"{self.cfg.name}: nodes never came alive: {missing}")
+                raise TimeoutError(f"{self.cfg.name}: nodes never came alive: "
+                                   f"{self.members_missing()}")
             if now - asked >= STARTUP_REASK:
                 self.tr.query_alive()
                 asked = now
-            self.pump(now + 0.5, lambda: set(self.names) <= set(self.live) | {self.cfg.name})
+            self.pump(now + 0.5, lambda: not self.members_missing())
+
+    def run(self) -> None:
+        """Wait for the swarm, then step to the end of the run by the configured clock."""
+        self.wait_for_members()
+        late = self.wall.time() - self.cfg.t0_wall
+        if not self.lockstep and late > 0:
+            self.log.event(0.0, self.cfg.name, "late_start",
+                           f"every node alive {late:.1f} s after the agreed sim t = 0",
+                           late_s=late)
+        if self.lockstep:
+            run_lockstep(self)
+        else:
+            run_realtime(self)
+
+    def finish(self) -> None:
+        """Say goodbye and log the counters; on every way out of the run."""
+        with contextlib.suppress(Exception):
+            self.outbox.send(Bye(self.cfg.name, 0, self.node_t(), "end of run"))
+        if self.rejects:
+            self.log.event(self.node_t(), self.cfg.name, "malformed_summary",
+                           f"{self.rejects} malformed messages dropped", count=self.rejects)
+        if self.tr.dropped:
+            self.log.event(self.node_t(), self.cfg.name, "inbox_overflow",
+                           f"{self.tr.dropped} inbound items dropped: loop too slow",
+                           count=self.tr.dropped)
 
 
 def main(cfg: NodeConfig) -> int:
     """Run one node to the end of the run; 0 on a clean end, 1 on a timeout."""
+    from manet_mesh.swarm.transport import Transport
+
     _die_with_parent()
     incarnation = uuid.uuid4().hex[:12]
     node_dir = cfg.run_dir / "nodes"
     node_dir.mkdir(parents=True, exist_ok=True)
     with (NodeLogWriter(node_dir / f"{cfg.name}.mcap", name=cfg.name, run_id=cfg.run_id,
-                        incarnation=incarnation, clock=cfg.clock) as log,
+                        incarnation=incarnation, clock=cfg.options.clock) as log,
           Transport(cfg.run_id, cfg.name, incarnation, listen=cfg.listen,
                     connect=cfg.connect) as tr):
         log.scenario(cfg.scenario.to_record())
@@ -345,25 +446,10 @@ def main(cfg: NodeConfig) -> int:
         signal.signal(signal.SIGTERM, on_term)
         signal.signal(signal.SIGINT, on_term)
         try:
-            proc.wait_for_members()
-            late = time.time() - cfg.t0_wall
-            if cfg.clock == "realtime" and late > 0:
-                log.event(0.0, cfg.name, "late_start",
-                          f"every node alive {late:.1f} s after the agreed sim t = 0")
-            if cfg.clock == "lockstep":
-                run_lockstep(proc)
-            else:
-                run_realtime(proc)
+            proc.run()
         except TimeoutError as exc:
             log.event(proc.node_t(), cfg.name, "timeout", str(exc))
             return 1
         finally:
-            with contextlib.suppress(Exception):
-                proc.send(Bye(cfg.name, proc.seq, proc.node_t(), "end of run"))
-            if proc.rejects:
-                log.event(proc.node_t(), cfg.name, "malformed_summary",
-                          f"{proc.rejects} malformed messages dropped")
-            if tr.dropped:
-                log.event(proc.node_t(), cfg.name, "inbox_overflow",
-                          f"{tr.dropped} inbound items dropped: loop too slow")
+            proc.finish()
     return 0

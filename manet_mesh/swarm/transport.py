@@ -1,9 +1,5 @@
-"""Zenoh edge: one session per node process, loopback only, keys under a per-run prefix.
-
-Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
-  msg/<name>                 wire messages (msgpack, manet_mesh.wire) sent by node <name>
-  elect/<name>               chain-election messages (manet_mesh.election.codec)
-  alive/<name>/<incarnation> liveliness token of a running node process
+"""Zenoh edge: one session per node process, loopback only, keys under a per-run prefix
+(manet_mesh.swarm.bus.Keys); provides the `NodeTransport` a node process runs over.
 
 Measured on this machine kind (FIELD-NOTES): a slow subscriber callback or a full FIFO
 handler stalls the whole session's receive path and makes live peers look dead.  So the
@@ -16,28 +12,14 @@ from __future__ import annotations
 import contextlib
 import json
 import queue
-from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, Literal
+from typing import Any
 
 import zenoh
 
+from manet_mesh.swarm.bus import Inbound, Keys
+
 QUEUE_CAPACITY = 65_536  # inbound items buffered between callback and loop [1]
-
-
-@dataclass(frozen=True)
-class Inbound:
-    """One item handed from a Zenoh callback to the node loop."""
-
-    kind: Literal["msg", "elect", "alive", "gone"]
-    key: str
-    payload: bytes  # empty for liveliness items
-
-
-def run_prefix(run_id: str) -> str:
-    if not run_id or "/" in run_id or "*" in run_id or "$" in run_id:
-        raise ValueError(f"run id {run_id!r}: expected a non-empty key chunk without / * $")
-    return f"manet/{run_id}"
 
 
 def zenoh_config(listen: str = "tcp/127.0.0.1:0", connect: list[str] | None = None,
@@ -57,7 +39,8 @@ class Transport:
 
     def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str,
                  connect: list[str], lease_ms: int = 2000, member: bool = True) -> None:
-        self.prefix = run_prefix(run_id)
+        self.keys = Keys(run_id)
+        self.prefix = self.keys.prefix
         self.name = name
         self.incarnation = incarnation
         self.inbox: queue.Queue[Inbound] = queue.Queue(maxsize=QUEUE_CAPACITY)
@@ -70,17 +53,17 @@ class Transport:
     def __enter__(self) -> Transport:
         self._session = zenoh.open(self._conf)
         s = self._session
-        self._pub = s.declare_publisher(f"{self.prefix}/msg/{self.name}",
+        self._pub = s.declare_publisher(self.keys.msg(self.name),
                                         congestion_control=zenoh.CongestionControl.DROP)
         self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
         self._keep.append(s.declare_subscriber(f"{self.prefix}/elect/*", self._on_elect))
-        self._elect_pub = s.declare_publisher(f"{self.prefix}/elect/{self.name}",
+        self._elect_pub = s.declare_publisher(self.keys.elect(self.name),
                                               congestion_control=zenoh.CongestionControl.DROP)
         self._keep.append(s.liveliness().declare_subscriber(
             f"{self.prefix}/alive/**", self._on_alive, history=True))
         if self._member:
             self._keep.append(s.liveliness().declare_token(
-                f"{self.prefix}/alive/{self.name}/{self.incarnation}"))
+                self.keys.alive(self.name, self.incarnation)))
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -109,7 +92,7 @@ class Transport:
         gone = sample.kind == zenoh.SampleKind.DELETE
         self._push(Inbound("gone" if gone else "alive", str(sample.key_expr), b""))
 
-    def query_alive(self, timeout: float = 1.0) -> None:
+    def query_alive(self, timeout: float = 1.0) -> None:  # [s]
         """Ask the mesh again for the live tokens; the answers arrive as "alive" items.
 
         The liveliness subscriber's history is answered once, when it is declared.  A session
@@ -130,18 +113,3 @@ class Transport:
 
     def publish_election(self, payload: bytes) -> None:
         self._elect_pub.put(payload)
-
-    def sender_of(self, key: str) -> str | None:
-        """Node name from a msg or elect key, None when the key is not one of this run."""
-        for head in (f"{self.prefix}/msg/", f"{self.prefix}/elect/"):
-            if key.startswith(head):
-                return key[len(head):]
-        return None
-
-    def member_of(self, key: str) -> tuple[str, str] | None:
-        """(name, incarnation) from a liveliness key of this run."""
-        head = f"{self.prefix}/alive/"
-        if not key.startswith(head):
-            return None
-        parts = key[len(head):].split("/")
-        return (parts[0], parts[1]) if len(parts) == 2 else None

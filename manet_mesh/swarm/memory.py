@@ -1,0 +1,76 @@
+"""An in-memory network for node processes: the `NodeTransport` of several NodeProcess
+objects in one Python process, with no Zenoh and no sockets.
+
+Publishing puts the bytes into every other member's inbox at once (the link model, applied
+by the receiving node, still decides delivery and delay, exactly as over Zenoh); declaring a
+member announces its liveliness token to everyone, `crash` withdraws it as a SIGKILL would.
+Tests can also inject raw bytes on any key, as an outside Zenoh client could.
+Like h11's ConnectionPair or the election's SimNet, it exists so that the node runtime can be
+tested in well under a second per case.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+from manet_mesh.swarm.bus import Inbound, Keys
+
+
+class MemoryBus:
+    """The shared medium of one run."""
+
+    def __init__(self, run_id: str = "mem") -> None:
+        self.keys = Keys(run_id)
+        self.members: dict[str, MemoryTransport] = {}
+        self.lock = threading.Lock()  # members may publish from their own threads
+        self.sent: list[Inbound] = []  # everything published, in order
+
+    def transport(self, name: str, incarnation: str | None = None) -> MemoryTransport:
+        tr = MemoryTransport(self, name, incarnation or f"{name}-inc")
+        with self.lock:
+            existing = list(self.members.values())
+            self.members[name] = tr
+        token = Inbound("alive", self.keys.alive(name, tr.incarnation), b"")
+        for other in existing:  # both ways: as a liveliness subscriber's history would
+            other.inbox.put(token)
+            tr.inbox.put(Inbound("alive", self.keys.alive(other.name, other.incarnation), b""))
+        tr.inbox.put(token)  # a node sees its own token too
+        return tr
+
+    def deliver(self, item: Inbound, sender: str | None) -> None:
+        with self.lock:
+            self.sent.append(item)
+            targets = [t for n, t in self.members.items() if n != sender]
+        for t in targets:
+            t.inbox.put(item)
+
+    def crash(self, name: str) -> None:
+        """The member vanishes, as a SIGKILLed process: its token goes, its inbox is dead."""
+        with self.lock:
+            tr = self.members.pop(name)
+        self.deliver(Inbound("gone", self.keys.alive(name, tr.incarnation), b""), None)
+
+    def inject(self, kind: str, sender_key_name: str, payload: bytes) -> None:
+        """Raw bytes on `msg/<name>` or `elect/<name>`, from outside any member."""
+        key = (self.keys.msg if kind == "msg" else self.keys.elect)(sender_key_name)
+        self.deliver(Inbound("msg" if kind == "msg" else "elect", key, payload), None)
+
+
+class MemoryTransport:
+    def __init__(self, bus: MemoryBus, name: str, incarnation: str) -> None:
+        self.bus, self.keys, self.name, self.incarnation = bus, bus.keys, name, incarnation
+        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self.dropped = 0
+
+    def publish(self, payload: bytes) -> None:
+        self.bus.deliver(Inbound("msg", self.keys.msg(self.name), payload), self.name)
+
+    def publish_election(self, payload: bytes) -> None:
+        self.bus.deliver(Inbound("elect", self.keys.elect(self.name), payload), self.name)
+
+    def query_alive(self) -> None:
+        with self.bus.lock:
+            members = list(self.bus.members.values())
+        for m in members:
+            self.inbox.put(Inbound("alive", self.keys.alive(m.name, m.incarnation), b""))
