@@ -22,6 +22,7 @@ from manet_mesh.control.policy import (
 )
 from manet_mesh.control.srtp import Solution, saturate, solve
 from manet_mesh.control.tasks import Vec
+from manet_mesh.events import Event, EventKind, make_event
 from manet_mesh.scenario import Scenario
 
 WAIT_SPEED = 0.05  # an agent slower than this with its comfort task on is waiting [m/s]
@@ -36,14 +37,6 @@ class ChainView:
     epoch: int
     order: tuple[int, ...]
     agent_link: int | None
-
-
-@dataclass(frozen=True)
-class Event:
-    t: float  # [s]
-    node: str
-    kind: str
-    detail: str = ""
 
 
 @dataclass
@@ -123,9 +116,10 @@ class Node:
             tol = ag.goal_tolerance if wp.kind == "goal" else ag.via_tolerance
             if math.dist(self.pos, wp.pos) > tol:
                 return wp.pos
-            events.append(Event(t, self.name, "goal_reached" if wp.kind == "goal"
-                                else "via_reached",
-                                f"{wp.kind} {self.waypoint} at [{wp.pos[0]:g}, {wp.pos[1]:g}]"))
+            kind = EventKind.GOAL_REACHED if wp.kind == "goal" else EventKind.VIA_REACHED
+            events.append(make_event(
+                t, self.name, kind, f"{wp.kind} {self.waypoint} at [{wp.pos[0]:g}, {wp.pos[1]:g}]",
+                index=self.waypoint, x=wp.pos[0], y=wp.pos[1]))
             self.waypoint += 1
         if self.done_at is None:
             self.done_at = t
@@ -144,11 +138,19 @@ class Node:
         self.slow_steps = self.slow_steps + 1 if held and speed < WAIT_SPEED else 0
         if not self.waiting and self.slow_steps >= WAIT_STEPS:
             self.waiting = True
-            events.append(Event(t, self.name, "agent_waiting",
-                                f"held by its comfort zone to antenna {chain.agent_link}"))
+            link = chain.agent_link
+            if link is None:
+                events.append(make_event(t, self.name, EventKind.AGENT_WAITING,
+                                         "held by its comfort zone, no antenna link"))
+            else:
+                antenna = sc.nodes[link].name
+                events.append(make_event(t, self.name, EventKind.AGENT_WAITING,
+                                         f"held by its comfort zone to {antenna}",
+                                         antenna=antenna))
         elif self.waiting and (speed > RESUME_SPEED or goal is None):
             self.waiting = False
-            events.append(Event(t, self.name, "agent_resumed", f"speed {speed:.2f} m/s"))
+            events.append(make_event(t, self.name, EventKind.AGENT_RESUMED,
+                                     f"speed {speed:.2f} m/s", speed=speed))
         return StepOutput(sol.v, sol.active, events)
 
     def _human(self, t: float) -> StepOutput:

@@ -19,6 +19,7 @@ import numpy as np
 from manet_mesh.analysis.check import CheckReport, bridge_series, check_run
 from manet_mesh.analysis.plots import plot_snapshots, plot_timeseries
 from manet_mesh.control.policy import Tuning
+from manet_mesh.events import EventKind
 from manet_mesh.runlog.reader import RunData, read_run
 from manet_mesh.runlog.writer import RunLogWriter
 from manet_mesh.scenario import Scenario
@@ -50,14 +51,14 @@ def summarise_run(run: RunData, report: CheckReport) -> dict[str, Any]:
     sc = run.scenario
     agent = run.pos[:, -1, :]
     goals = [g for g in sc["agent"]["goals"] if g["kind"] == "goal"]
-    goal_times = [float(e["t"]) for e in run.events if e["kind"] == "goal_reached"]
+    goal_times = [float(e["t"]) for e in run.events if e["kind"] == EventKind.GOAL_REACHED]
     last = goals[-1]["pos"] if goals else sc["agent"]["goals"][-1]["pos"]
     tail = run.t >= run.t[-1] - 30.0 + 1e-9
     speeds = np.hypot(run.vel[tail, -1, 0], run.vel[tail, -1, 1])
     bridge = bridge_series(run)
-    kinds: dict[str, int] = {}
+    kinds: dict[str, int] = {}  # by kind; a kind this version does not know is counted too
     for ev in run.events:
-        kinds[ev["kind"]] = kinds.get(ev["kind"], 0) + 1
+        kinds[str(ev["kind"])] = kinds.get(str(ev["kind"]), 0) + 1
     return {
         "scenario": sc["name"],
         "seed": sc["seed"],

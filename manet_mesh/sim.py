@@ -23,9 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manet_mesh.control.policy import Tuning
+from manet_mesh.events import Event, EventKind, FieldValue, make_event
 from manet_mesh.initial import initial_positions
 from manet_mesh.network.radio import bridge_holds
-from manet_mesh.node import ChainView, Event, Node
+from manet_mesh.node import ChainView, Node
 from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
 
@@ -39,7 +40,8 @@ class Recorder(Protocol):
     def chain(self, t: float, epoch: int, order: Sequence[str],
               agent_link: str | None) -> None: ...
 
-    def event(self, t: float, node: str, kind: str, detail: str = "") -> None: ...
+    def event(self, t: float, node: str, kind: EventKind | str, detail: str = "", /,
+              **fields: FieldValue) -> None: ...
 
     def scene(self, t: float, positions: Mapping[str, tuple[float, float]],
               order: Sequence[str], agent_link: str | None) -> None: ...
@@ -103,7 +105,7 @@ def simulate(
     def emit(ev: Event) -> None:
         events.append(ev)
         if recorder is not None:
-            recorder.event(ev.t, ev.node, ev.kind, ev.detail)
+            recorder.event(ev.t, ev.node, ev.kind, ev.detail, **ev.fields)
 
     log_chain(0.0, view)
     steps = math.floor(scenario.duration / scenario.T + 1e-9) + 1
@@ -125,14 +127,14 @@ def simulate(
                     receiver.hear(j, sender.pos, sender.vel, t, sender.held)
         ok = bridge_holds(pos, r_max)
         if ok != connected:
-            emit(Event(t, "agent", "reconnected" if ok else "disconnected",
-                       "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost")))
+            emit(make_event(t, "agent", EventKind.RECONNECTED if ok else EventKind.DISCONNECTED,
+                            "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost")))
             connected = ok
         outs = [nd.control(t, view) for nd in nodes]  # 2. decide with the previous chain
         for nd, out in zip(nodes, outs, strict=True):
             for ev in out.events:
                 emit(ev)
-                if ev.kind == "goal_reached":
+                if ev.kind == EventKind.GOAL_REACHED:
                     goal_times.append(ev.t)
             if recorder is not None:
                 recorder.state(t, k, nd.name, nd.kind, nd.pos, out.vel, out.active)
@@ -148,7 +150,9 @@ def simulate(
             t_next = (k + 1) * scenario.T
             chains.append((t_next, new_view))
             log_chain(t_next, new_view)
-            emit(Event(t_next, "base", "chain_changed", f"epoch {new_view.epoch}: {reason}"))
+            emit(make_event(t_next, "base", EventKind.CHAIN_CHANGED,
+                            f"epoch {new_view.epoch}: {reason}", epoch=new_view.epoch,
+                            reason=reason))
             view = new_view
         if progress is not None:
             progress(t)

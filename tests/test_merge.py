@@ -66,9 +66,9 @@ def write_node(out: Path, i: int, scene: dict[str, Any], *, steps: range = range
                     ["avoid", "keep-prev"])
             w.used(t, k, {"base": 0.0}, ["avoid"], 100.0, False)
             if k == 5 * (i + 1):
-                w.event(t, name, "note", f"{name} at step {k}")
-            if k == 20:
-                w.event(t, "agent", "goal_reached", "goal 0")  # logged by all three: kept once
+                w.event(t, name, "steps_skipped", f"{name} at step {k}", first_step=k, count=i)
+            if k == 20:  # logged by all three: kept once
+                w.event(t, "agent", "goal_reached", "goal 0", index=0, x=26.0, y=0.0)
             if flush_each_step:
                 w.flush()
     return path
@@ -82,7 +82,8 @@ def write_trio(out: Path, **kw: Any) -> None:
 def test_merge_of_three_node_logs_is_a_valid_run(tmp_path: Path) -> None:
     write_trio(tmp_path)
     report = merge_run(tmp_path, extra_events=[
-        {"t": None, "node": "antenna-1", "kind": "node_lost", "detail": "exit status 0"}])
+        {"t": None, "node": "antenna-1", "kind": "node_lost", "detail": "exit status -9",
+         "fields": {"exit_status": -9}}])
     assert report.nodes == NAMES and not report.missing and not report.truncated
     assert report.states == 3 * STEPS and report.steps == STEPS
     assert report.last_common_step == STEPS - 1 and report.last_step["agent"] == STEPS - 1
@@ -93,12 +94,14 @@ def test_merge_of_three_node_logs_is_a_valid_run(tmp_path: Path) -> None:
     np.testing.assert_allclose(run.t, np.arange(STEPS) * T)
     np.testing.assert_array_equal(run.pos, trajectory())
     assert [(c["t"], c["epoch"]) for c in run.chains] == [(0.0, 0), (3.0, 1)]  # the base's
-    assert [(e["t"], e["node"], e["kind"]) for e in run.events] == [
-        (1.5, "base", "note"), (3.0, "antenna-1", "note"),
-        (3.3, "base", "chain_epoch_not_rising"), (4.5, "agent", "note"),
-        (6.0, "agent", "goal_reached"), (29 * T, "antenna-1", "node_lost")]
-    dropped = next(e for e in run.events if e["kind"] == "chain_epoch_not_rising")
-    assert dropped["detail"] == "epoch 1 (['antenna-1']) after epoch 1: left out of /chain"
+    assert [(e["t"], e["node"], e["kind"], e["fields"]) for e in run.events] == [
+        (1.5, "base", "steps_skipped", {"first_step": 5, "count": 0}),
+        (3.0, "antenna-1", "steps_skipped", {"first_step": 10, "count": 1}),
+        (3.3, "base", "chain_epoch_not_rising",
+         {"epoch": 1, "order": ["antenna-1"], "after_epoch": 1}),
+        (4.5, "agent", "steps_skipped", {"first_step": 15, "count": 2}),
+        (6.0, "agent", "goal_reached", {"index": 0, "x": 26.0, "y": 0.0}),
+        (29 * T, "antenna-1", "node_lost", {"exit_status": -9})]
     assert run.topics["/scene"] == 10  # every round(1 / T) = 3 steps, as in `manet-mesh sim`
     assert run.metadata["run_id"] == "run-1" and run.metadata["scenario"] == "trio"
     assert not any("/rx" in topic or "/used" in topic for topic in run.topics)
@@ -108,6 +111,23 @@ def test_merge_of_three_node_logs_is_a_valid_run(tmp_path: Path) -> None:
     # reads the node logs
     assert failed == ["chain epochs"], report_check.format()
     assert "base: epoch 1 after 1" in report_check.get("chain epochs").detail
+
+
+@pytest.mark.parametrize(("extra", "error", "match"), [
+    ({"t": 1.0, "node": "antenna-1", "kind": "node_lost", "detail": "exit status -9"},
+     ValueError, r"extra event 0: event node_lost: required field 'exit_status' is missing"),
+    ({"t": 1.0, "node": "antenna-1", "kind": "node_lost", "fields": {"exit_status": "-9"}},
+     TypeError, r"extra event 0: event node_lost: field 'exit_status': must be int"),
+    ({"t": 1.0, "node": "antenna-1", "kind": "node_gone"},
+     ValueError, r"extra event 0: event kind 'node_gone' is not registered"),
+])
+def test_bad_extra_events_raise_naming_the_kind_and_field(
+    tmp_path: Path, extra: dict[str, Any], error: type[Exception], match: str,
+) -> None:
+    write_trio(tmp_path)
+    with pytest.raises(error, match=match):
+        merge_run(tmp_path, extra_events=[extra])
+    assert not (tmp_path / "run.mcap").exists()
 
 
 def test_agent_chain_without_a_base_log(tmp_path: Path) -> None:
@@ -147,6 +167,8 @@ def test_truncated_node_log_merges_up_to_the_cut(tmp_path: Path) -> None:
         assert report.last_common_step == (m - 1 if m else None)
         lost = [e for e in run.events if e["kind"] == "log_truncated"]
         assert len(lost) == 1 and lost[0]["node"] == "antenna-1"
+        cut_log = read_node_log(node_log_path(out, "antenna-1"))
+        assert lost[0]["fields"] == {"file": "antenna-1.mcap", "records": cut_log.messages}
     assert len(kept_lengths) > 5 and 0 in kept_lengths and STEPS in kept_lengths  # cut footer
 
 

@@ -52,7 +52,7 @@ def write_all_topics(path: Path) -> NodeLogWriter:
             w.used(t, k, {"base": 0.01, "agent": 0.31}, ["avoid", "keep-prev"], 412.5, k == 3)
             w.maybe_flush(float(k))
         w.chain(0.6, 2, ["antenna-1"], "antenna-1")
-        w.event(0.9, "antenna-1", "malformed_message", "from ?: bad msgpack")
+        w.event(0.9, "antenna-1", "malformed_message", "from ?: bad msgpack", reason="bad msgpack")
     return w
 
 
@@ -75,7 +75,8 @@ def test_round_trip_and_embedded_schemas(tmp_path: Path) -> None:
     assert used["deadline_missed"] is True and used["compute_us"] == 412.5
     assert log.leaf("chain") == [{"t": 0.6, "epoch": 2, "order": ["antenna-1"],
                                   "agent_link": "antenna-1"}]
-    assert log.events[0]["kind"] == "malformed_message"
+    assert log.events == [{"t": 0.9, "node": "antenna-1", "kind": "malformed_message",
+                           "detail": "from ?: bad msgpack", "fields": {"reason": "bad msgpack"}}]
     assert log.messages == w.records == 1 + 5 * 5 + 2
     with w.path.open("rb") as f:
         reader = make_reader(f)
@@ -127,6 +128,10 @@ def test_bad_records_raise_naming_the_topic(tmp_path: Path) -> None:
             w.rx(0.0, "base", "pose", 1, 0.0, True, "in range", math.nan)
         with pytest.raises(ValueError, match="/nodes/agent/used"):
             w.used(-1.0, 0, {}, [], 1.0, False)
+        with pytest.raises(ValueError, match="node log /events: event malformed_message: requ"):
+            w.event(0.0, "agent", "malformed_message", "no reason")
+        with pytest.raises(ValueError, match="node log /events: event kind 'peer_gone'"):
+            w.event(0.0, "agent", "peer_gone", peer="base")
         with pytest.raises(ValueError, match="scenario\\(\\) called twice"):
             w.scenario(scenario())
     with pytest.raises(ValueError, match="already closed"):

@@ -77,7 +77,9 @@ def write_run(
                 )
             if k == steps // 2:
                 w.chain(t, 1, ["antenna-2", "antenna-1"], None)
-                w.event(t, "agent", "agent_waiting", "link at 15.9 m")
+                w.event(t, "agent", "agent_waiting", "link at 15.9 m", antenna="antenna-2")
+                w.event(t, "base", "chain_epoch_not_rising", "left out", epoch=1,
+                        order=("antenna-2", "antenna-1"), after_epoch=1)
             snapshot = {n: (float(pos[k, i, 0]), float(pos[k, i, 1])) for i, n in enumerate(NAMES)}
             w.scene(t, snapshot, ["antenna-1", "antenna-2"], "antenna-2")
             if flush_every and k % flush_every == 0:
@@ -103,7 +105,10 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
         "agent_link": None,
     }
     assert run.events == [
-        {"t": 3.0, "node": "agent", "kind": "agent_waiting", "detail": "link at 15.9 m"}
+        {"t": 3.0, "node": "agent", "kind": "agent_waiting", "detail": "link at 15.9 m",
+         "fields": {"antenna": "antenna-2"}},
+        {"t": 3.0, "node": "base", "kind": "chain_epoch_not_rising", "detail": "left out",
+         "fields": {"epoch": 1, "order": ["antenna-2", "antenna-1"], "after_epoch": 1}},
     ]
     assert run.metadata["run_log_version"] == "1"
     assert run.metadata["scenario_file"] == "tiny.toml"
@@ -146,7 +151,7 @@ def test_contract_encodings_times_and_schemas(tmp_path: Path) -> None:
             )
             assert message.log_time == message.publish_time == expected
             count += 1
-        assert count == 1 + 2 + 1 + 20 * 4 + 20
+        assert count == 1 + 2 + 2 + 20 * 4 + 20
 
 
 def test_nan_and_bad_input_raise_naming_the_field(tmp_path: Path) -> None:
@@ -154,8 +159,12 @@ def test_nan_and_bad_input_raise_naming_the_field(tmp_path: Path) -> None:
         w.scenario(scenario())
         with pytest.raises(ValueError, match="/nodes/antenna-1/state"):
             w.state(0.0, 0, "antenna-1", "antenna", (math.nan, 0.0), (0.0, 0.0))
-        with pytest.raises(ValueError, match="/events"):
-            w.event(math.nan, "agent", "goal_reached")
+        with pytest.raises(ValueError, match="/events: t must be a finite"):
+            w.event(math.nan, "agent", "goal_reached", index=0, x=1.0, y=2.0)
+        with pytest.raises(ValueError, match="/events: event kind 'goal_reachd' is not regis"):
+            w.event(1.0, "agent", "goal_reachd", index=0, x=1.0, y=2.0)
+        with pytest.raises(TypeError, match="/events: event goal_reached: field 'index'"):
+            w.event(1.0, "agent", "goal_reached", index="0", x=1.0, y=2.0)
         with pytest.raises(ValueError, match="/scene"):
             w.scene(0.0, {"agent": (math.inf, 0.0)}, [], None)
         with pytest.raises(ValueError, match="not a node of the scenario"):
@@ -169,7 +178,7 @@ def test_nan_and_bad_input_raise_naming_the_field(tmp_path: Path) -> None:
     assert run.topics == {"/scenario": 1, "/nodes/agent/state": 1}
     np.testing.assert_array_equal(run.pos[0, -1], [1.0, 2.0])
     with pytest.raises(ValueError, match="already closed"):
-        w.event(1.0, "agent", "goal_reached")
+        w.event(1.0, "agent", "goal_reached", index=0, x=1.0, y=2.0)
 
 
 @pytest.mark.parametrize(
@@ -195,7 +204,7 @@ def test_bad_scenario_names_the_field(tmp_path: Path, mutate: Any, field: str) -
 def test_truncated_file_reads_a_prefix_and_recovers(tmp_path: Path) -> None:
     pos, _ = write_run(tmp_path / "full", steps=40, chunk_size=2048)
     full = run_file(tmp_path / "full").read_bytes()
-    total = 1 + 2 + 1 + 40 * 4 + 40
+    total = 1 + 2 + 2 + 40 * 4 + 40
     seen_lengths = set()
     for cut in np.linspace(len(full) * 0.15, len(full) - 1, 17).astype(int):
         src = tmp_path / f"cut{cut}.mcap"

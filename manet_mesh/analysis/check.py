@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manet_mesh.analysis.chains import MAX_LISTED, chain_agreement
+from manet_mesh.events import EventKind
 from manet_mesh.geometry import (
     as_segment_array,
     moves_cross_segments,
@@ -463,11 +464,16 @@ def _check_chains(run: RunData) -> Check:
 
 
 def _events_info(run: RunData) -> Check:
+    """Counts per kind; kinds outside the registry (a newer writer's) are named as such."""
     counts: dict[str, int] = {}
     for e in run.events:
         counts[str(e.get("kind"))] = counts.get(str(e.get("kind")), 0) + 1
     text = ", ".join(f"{k} x{v}" for k, v in sorted(counts.items())) or "none"
-    return Check("events", True, text, informational=True, extra={"counts": counts})
+    unknown = sorted(k for k in counts if k not in set(EventKind))
+    if unknown:
+        text += f" (not in this version's registry: {', '.join(unknown)})"
+    return Check("events", True, text, informational=True,
+                 extra={"counts": counts, "unknown_kinds": unknown})
 
 
 def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> CheckReport:

@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from manet_mesh.runlog import schemas
+import manet_mesh.runlog.schemas as schemas
+from manet_mesh.events import Event, EventKind, make_event
 from manet_mesh.runlog.nodelog import NODES_DIR, NodeLog, read_node_log
 from manet_mesh.runlog.writer import RunLogWriter, run_file
 
@@ -132,36 +133,55 @@ def _chains(logs: list[NodeLog]) -> tuple[list[dict[str, Any]], list[dict[str, A
             if not out or int(rec["epoch"]) > int(out[-1]["epoch"]):
                 out.append(rec)
             else:
+                order = [str(a) for a in rec["order"]]
                 dropped.append({
-                    "t": float(rec["t"]), "node": log.name, "kind": "chain_epoch_not_rising",
-                    "detail": f"epoch {rec['epoch']} ({list(rec['order'])}) after epoch "
-                              f"{out[-1]['epoch']}: left out of /chain"})
+                    "t": float(rec["t"]), "node": log.name,
+                    "kind": EventKind.CHAIN_EPOCH_NOT_RISING,
+                    "detail": f"epoch {rec['epoch']} ({order}) after epoch "
+                              f"{out[-1]['epoch']}: left out of /chain",
+                    "fields": {"epoch": int(rec["epoch"]), "order": order,
+                               "after_epoch": int(out[-1]["epoch"])}})
     return out, dropped
+
+
+def _event(where: str, rec: Mapping[str, Any], t: float | None = None) -> Event:
+    """A record as a registered Event (t overridden when given); a bad one raises naming
+    `where`: every writer of this version validates, so it is a bug, not old data."""
+    try:
+        fields = rec.get("fields") or {}
+        if not isinstance(fields, Mapping):
+            raise TypeError(f"fields must be an object, got {fields!r}")
+        return make_event(float(rec["t"]) if t is None else t, str(rec["node"]),
+                          str(rec["kind"]), str(rec.get("detail", "")), **fields)
+    except KeyError as exc:
+        raise ValueError(f"merge: {where}: missing {exc}: {dict(rec)!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"merge: {where}: {exc}") from None
 
 
 def _events(
     logs: list[NodeLog], extra: Iterable[Mapping[str, Any]], last_t: Mapping[str, float]
-) -> list[dict[str, Any]]:
+) -> list[Event]:
     """All node logs' events in time order; a record seen in several logs is kept once."""
-    keyed: list[tuple[float, int, int, dict[str, Any]]] = []
+    keyed: list[tuple[float, int, int, Event]] = []
     first_log: dict[str, int] = {}
     for rank, log in enumerate(logs):
         for i, rec in enumerate(log.events):
-            key = json.dumps(rec, sort_keys=True)
+            ev = _event(f"{log.path.name}: event {i}", rec)
+            key = json.dumps(ev.record(), sort_keys=True)
             if first_log.setdefault(key, rank) == rank:
-                keyed.append((float(rec["t"]), rank, i, rec))
+                keyed.append((ev.t, rank, i, ev))
         if log.truncated:
             t = last_t.get(log.name, 0.0)
             detail = f"{log.path.name} ends mid-write after {log.messages} records; merged to t={t}"
-            keyed.append((t, rank, len(log.events), {
-                "t": t, "node": log.name, "kind": "log_truncated", "detail": detail}))
-    for i, ev in enumerate(extra):
-        if "node" not in ev or not ev.get("kind"):
-            raise ValueError(f"merge: extra event {i} needs a node and a kind: {dict(ev)!r}")
-        node = str(ev["node"])
-        at = last_t.get(node, 0.0) if ev.get("t") is None else float(ev["t"])
-        keyed.append((at, len(logs), i, {
-            "t": at, "node": node, "kind": str(ev["kind"]), "detail": str(ev.get("detail", ""))}))
+            keyed.append((t, rank, len(log.events), make_event(
+                t, log.name, EventKind.LOG_TRUNCATED, detail, file=log.path.name,
+                records=log.messages)))
+    for i, raw in enumerate(extra):
+        if "node" not in raw or not raw.get("kind"):
+            raise ValueError(f"merge: extra event {i} needs a node and a kind: {dict(raw)!r}")
+        at = last_t.get(str(raw["node"]), 0.0) if raw.get("t") is None else float(raw["t"])
+        keyed.append((at, len(logs), i, _event(f"extra event {i}", raw, at)))
     keyed.sort(key=lambda k: k[:3])
     return [k[3] for k in keyed]
 
@@ -182,12 +202,12 @@ def _states(logs: list[NodeLog], column: Mapping[str, int]) -> dict[tuple[int, i
 
 def _write_run(
     w: RunLogWriter, n_nodes: int, by_step: Mapping[int, list[dict[str, Any]]],
-    chains: list[dict[str, Any]], events: list[dict[str, Any]],
+    chains: list[dict[str, Any]], events: list[Event],
 ) -> int | None:
     """Write step by step as the simulation does (chains and events due, states, scene);
     return the last step that all n_nodes reported."""
     pending = sorted([(float(c["t"]), 0, i) for i, c in enumerate(chains)] +
-                     [(float(e["t"]), 1, i) for i, e in enumerate(events)])
+                     [(e.t, 1, i) for i, e in enumerate(events)])
     p, common = 0, None
     chain: dict[str, Any] | None = None
     where: dict[str, tuple[float, float]] = {}  # last known position: a dead node stays drawn
@@ -202,7 +222,7 @@ def _write_run(
                 w.chain(chain["t"], chain["epoch"], chain["order"], chain["agent_link"])
             else:
                 e = events[i]
-                w.event(e["t"], e["node"], e["kind"], e["detail"])
+                w.event(e.t, e.node, e.kind, e.detail, **e.fields)
         if step is None:
             break
         for r in recs:
@@ -226,7 +246,9 @@ def merge_run(
 
     `scene_every`: write /scene every k steps (default: 1 Hz, as `manet-mesh sim`).
     `extra_events`: what only the launcher knows, e.g. {"t": None, "node": "antenna-2",
-    "kind": "node_lost", "detail": "exit -9"}; t None = the node's last logged state time.
+    "kind": "node_lost", "detail": "exit status -9", "fields": {"exit_status": -9}}; t None =
+    the node's last logged state time.  Like every event they must be registered kinds with
+    their declared fields (manet_mesh/events.py), else ValueError/TypeError.
     `run_id`: merge only that run's logs (others are skipped); None: all must share one.
     `metadata`: added to run.mcap's "manet-mesh" record (e.g. {"mode": "processes"}).
     Several logs of one node (a restarted node) are merged; for a step in both, the log
@@ -254,7 +276,7 @@ def merge_run(
     # Nodes that ran to the end stop a step apart in real time (each sees the end of the run
     # at its own phase): keep the steps every one of them reported, so the last sample is not
     # a half-empty swarm.  A node that died (node_lost) does not hold the run back.
-    lost = {str(e.get("node")) for e in extra if e.get("kind") == "node_lost"}
+    lost = {e.node for e in events if e.kind == EventKind.NODE_LOST}
     lost |= {g.name for g in logs if g.truncated}
     finishers = [last_step[n] for n in names if n in last_step and n not in lost]
     end = min(finishers) if finishers else None

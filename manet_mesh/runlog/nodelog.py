@@ -30,11 +30,12 @@ from typing import Any, Final
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
+import manet_mesh.runlog.schemas as schemas
 from manet_mesh import __version__
-from manet_mesh.runlog import schemas
+from manet_mesh.events import EventKind, FieldValue
 from manet_mesh.runlog.mcapfile import McapFile
-from manet_mesh.runlog.reader import _decode, _scan
-from manet_mesh.runlog.writer import _SCHEMAS, _ns, encode
+from manet_mesh.runlog.reader import _decode, _scan, event_of_message
+from manet_mesh.runlog.writer import _SCHEMAS, _ns, encode, event_record
 
 NODES_DIR: Final = "nodes"
 _NODE_SCHEMAS: Final[dict[str, tuple[str, str]]] = {
@@ -237,12 +238,13 @@ class NodeLogWriter:
         }
         self._write(schemas.node_topic(self.name, "chain"), "chain", t, record)
 
-    def event(self, t: float, node: str, kind: str, detail: str = "") -> None:
-        """A run log v1 event (`node` is the node it happened to, not always this one)."""
-        if not kind:
-            raise ValueError(f"node log {schemas.TOPIC_EVENTS}: event kind must be non-empty")
-        record = {"t": float(t), "node": str(node), "kind": str(kind), "detail": str(detail)}
-        self._write(schemas.TOPIC_EVENTS, "event", t, record)
+    def event(self, t: float, node: str, kind: EventKind | str, detail: str = "", /,
+              **fields: FieldValue) -> None:
+        """A run log v1 event (`node` is the node it happened to, not always this one): a
+        registered kind with its declared fields as keywords (RunLogWriter.event)."""
+        topic = schemas.TOPIC_EVENTS
+        self._write(topic, "event", t, event_record(f"node log {topic}", t, node, kind, detail,
+                                                    fields))
 
 
 @dataclass
@@ -290,7 +292,7 @@ def read_node_log(path: Path | str, leaves: Iterable[str] | None = None) -> Node
         if leaf is not None:
             out.records[leaf].append(_decode(src, topic, msg))
         elif topic == schemas.TOPIC_EVENTS:
-            out.events.append(_decode(src, topic, msg))
+            out.events.append(event_of_message(src, topic, msg))
         elif topic == schemas.TOPIC_SCENARIO and out.scenario is None:
             out.scenario = _decode(src, topic, msg)
     return out

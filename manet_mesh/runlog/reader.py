@@ -22,7 +22,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 from numpy.typing import NDArray
 
-from manet_mesh.runlog import schemas
+import manet_mesh.runlog.schemas as schemas
 from manet_mesh.runlog.writer import run_file
 
 FloatArray = NDArray[np.float64]
@@ -93,7 +93,7 @@ class RunData:
     pos: FloatArray  # (S, N, 2) positions [m], NaN where a node has no state at that step
     vel: FloatArray  # (S, N, 2) commanded velocities [m/s], NaN likewise
     chains: list[dict[str, Any]]  # /chain records in order
-    events: list[dict[str, Any]]  # /events records in order
+    events: list[dict[str, Any]]  # /events records in order, each with its `fields` ({})
     truncated: bool = False  # the file ended mid-write; this is the complete prefix
     steps: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     kinds: tuple[str, ...] = ()  # node kinds, like names
@@ -133,6 +133,18 @@ def _decode(path: Path, topic: str, msg: Message) -> dict[str, Any]:
     return value
 
 
+def event_of_message(path: Path, topic: str, msg: Message) -> dict[str, Any]:
+    """An /events record with `fields` always present: a record of an older log, written
+    before events had fields, reads as having none.  Kinds are not checked: a v1 reader must
+    accept kinds it does not know (manet_mesh.events.Event.from_record is the strict form)."""
+    rec = _decode(path, topic, msg)
+    fields = rec.setdefault("fields", {})
+    if not isinstance(fields, dict):
+        raise ValueError(f"{path}: {topic} at log_time {msg.log_time}: fields is not a JSON "
+                         f"object: {fields!r}")
+    return rec
+
+
 def read_run(path: Path | str) -> RunData:
     """Read a run directory (or its .mcap file) into arrays; tolerates a truncated file.
 
@@ -170,7 +182,7 @@ def read_run(path: Path | str) -> RunData:
         elif topic == schemas.TOPIC_CHAIN:
             chains.append(_decode(src, topic, msg))
         elif topic == schemas.TOPIC_EVENTS:
-            events.append(_decode(src, topic, msg))
+            events.append(event_of_message(src, topic, msg))
         elif schemas.node_of_state_topic(topic) is not None:
             states.append((topic, _decode(src, topic, msg)))
     if scenario is None:

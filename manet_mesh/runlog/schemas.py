@@ -18,21 +18,13 @@ import math
 from collections.abc import Mapping
 from typing import Any, Final
 
+from manet_mesh.events import SPECS
+
 RUN_LOG_VERSION: Final = "1"
 METADATA_NAME: Final = "manet-mesh"
 NODE_KINDS: Final = ("base", "antenna", "agent")
 AGENT_KINDS: Final = ("robot", "human")
 GOAL_KINDS: Final = ("goal", "via")
-# Event kinds the simulation emits; readers must accept others too.
-EVENT_KINDS: Final = (
-    "chain_changed",
-    "agent_waiting",
-    "agent_resumed",
-    "goal_reached",
-    "disconnected",
-    "reconnected",
-)
-
 TOPIC_SCENARIO: Final = "/scenario"
 TOPIC_CHAIN: Final = "/chain"
 TOPIC_EVENTS: Final = "/events"
@@ -174,19 +166,46 @@ CHAIN_SCHEMA: Final[dict[str, Any]] = {
     "additionalProperties": True,
 }
 
+_JSON_TYPES: Final = {"int": "integer", "float": "number", "str": "string", "bool": "boolean"}
+
+
+def _field_schema(type_: str) -> dict[str, Any]:
+    if type_ == "list[str]":
+        return {"type": "array", "items": {"type": "string"}}
+    return {"type": _JSON_TYPES[type_]}
+
+
 EVENT_SCHEMA: Final[dict[str, Any]] = {
     "$schema": _DRAFT,
     "title": "manet_mesh.Event",
-    "description": "Something that happened; known kinds: " + ", ".join(EVENT_KINDS) + ".",
+    "description": "Something that happened. `kind` is one of $defs (manet_mesh/events.py); "
+    "readers must accept other kinds too. `fields` holds the kind's structured fields, as in "
+    "$defs; a record without `fields` (an older log) has none.",
     "type": "object",
     "required": ["t", "node", "kind", "detail"],
     "properties": {
         "t": _time_field(),
         "node": {"type": "string", "description": "the node it happened to"},
         "kind": {"type": "string", "minLength": 1},
-        "detail": {"type": "string"},
+        "detail": {"type": "string", "description": "free text for humans"},
+        "fields": {
+            "type": "object",
+            "description": "structured fields of the kind (see $defs)",
+            "additionalProperties": {"type": ["number", "string", "boolean", "array"],
+                                     "items": {"type": "string"}},
+        },
     },
     "additionalProperties": True,
+    "$defs": {
+        str(kind): {
+            "description": spec.description,
+            "type": "object",
+            "properties": {f.name: _field_schema(f.type) for f in spec.fields},
+            "required": [f.name for f in spec.fields if not f.optional],
+            "additionalProperties": False,
+        }
+        for kind, spec in SPECS.items()
+    },
 }
 
 
@@ -324,9 +343,6 @@ def node_of_state_topic(topic: str) -> str | None:
 NODE_LOG_VERSION: Final = "1"
 NODE_METADATA_NAME: Final = "manet-mesh-node"
 NODE_LEAVES: Final = ("state", "tx", "rx", "used", "chain")  # /nodes/<name>/<leaf>
-# Event kinds of the process mode, in addition to EVENT_KINDS (readers accept any kind).
-NODE_EVENT_KINDS: Final = ("malformed_message", "peer_lost", "peer_bye", "node_lost",
-                           "log_truncated")
 
 
 def node_topic(name: str, leaf: str) -> str:

@@ -22,8 +22,10 @@ from typing import Any, Final
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
+import manet_mesh.runlog.foxglove as foxglove
+import manet_mesh.runlog.schemas as schemas
 from manet_mesh import __version__
-from manet_mesh.runlog import foxglove, schemas
+from manet_mesh.events import EventKind, FieldValue, make_event
 from manet_mesh.runlog.mcapfile import McapFile
 
 RUN_FILE: Final = "run.mcap"
@@ -57,6 +59,15 @@ def encode(topic: str, record: Mapping[str, Any]) -> bytes:
         ) from None
     except TypeError as exc:
         raise ValueError(f"run log {topic}: {exc}: {record!r}") from None
+
+
+def event_record(where: str, t: float, node: str, kind: EventKind | str, detail: str,
+                 fields: Mapping[str, FieldValue]) -> dict[str, Any]:
+    """The /events record, validated through the registry; errors start with `where`."""
+    try:
+        return make_event(t, node, kind, detail, **fields).record()
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{where}: {exc}") from None
 
 
 def _ns(topic: str, t: float) -> int:
@@ -221,12 +232,12 @@ class RunLogWriter:
         }
         self._write(self._channel(topic, "chain"), topic, t, record)
 
-    def event(self, t: float, node: str, kind: str, detail: str = "") -> None:
-        """Something that happened to `node` (kinds: schemas.EVENT_KINDS, or others)."""
+    def event(self, t: float, node: str, kind: EventKind | str, detail: str = "", /,
+              **fields: FieldValue) -> None:
+        """Something that happened to `node`: a registered kind (manet_mesh/events.py) with
+        its declared fields as keywords; anything else is the caller's bug and raises."""
         topic = schemas.TOPIC_EVENTS
-        if not kind:
-            raise ValueError(f"run log {topic}: event kind must be a non-empty string")
-        record = {"t": float(t), "node": str(node), "kind": str(kind), "detail": str(detail)}
+        record = event_record(f"run log {topic}", t, node, kind, detail, fields)
         self._write(self._channel(topic, "event"), topic, t, record)
 
     def scene(
