@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from manet_mesh.analysis.check import check_run
+from manet_mesh.events import EventKind
 from manet_mesh.runlog.reader import read_run
 from manet_mesh.runlog.writer import RunLogWriter
 from manet_mesh.scenario import load_scenario
@@ -35,6 +36,11 @@ def test_two_walls_reaches_goal_in_paper_time(two_walls: tuple[SimResult, object
     assert 110.0 <= t_goal <= 140.0, t_goal
     k = int(np.argmin(np.abs(result.t - t_goal)))
     assert math.dist(result.pos[k, -1], (0.0, 110.0)) <= 1.0
+    reached = [e for e in result.events if e.kind == EventKind.GOAL_REACHED]
+    assert [dict(e.fields) for e in reached] == [{"index": 0, "x": 0.0, "y": 110.0}]
+    changed = [e.fields for e in result.events if e.kind == EventKind.CHAIN_CHANGED]
+    assert [f["epoch"] for f in changed] == [v.epoch for _, v in result.chains[1:]]
+    assert all(isinstance(f["reason"], str) and f["reason"] for f in changed)
 
 
 def test_two_walls_guarantees_hold_in_the_log(two_walls: tuple[SimResult, object]) -> None:
@@ -61,7 +67,12 @@ def test_open_field_unreachable_robot_waits_bridge_holds(
     last = result.t >= result.t[-1] - 30.0
     speeds = np.hypot(*result.vel[last, -1, :].T)
     assert speeds.max() < 0.05, speeds.max()
-    assert any(e.kind == "agent_waiting" for e in result.events)
+    waiting = [e for e in result.events if e.kind == EventKind.AGENT_WAITING]
+    assert waiting
+    for ev in waiting:  # held by the antenna the chain in force links the agent to
+        view = [v for tc, v in result.chains if tc <= ev.t + 1e-9][-1]
+        assert view.agent_link is not None
+        assert ev.fields["antenna"] == result.scenario.nodes[view.agent_link].name
     failing = {c.name for c in report.checks if not c.passed and not c.informational}  # type: ignore[attr-defined]
     assert failing == {"goals reached in order"}, failing
 
