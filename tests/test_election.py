@@ -19,7 +19,10 @@ from manet_mesh.election.messages import (
     Message,
     Output,
     PersistEpoch,
+    Probe,
+    Report,
     Role,
+    Stretched,
     Token,
     Vec,
 )
@@ -340,3 +343,267 @@ def test_no_loss_static_rounds_equal_the_supervisor(chunk: int) -> None:
             assert net.agreed(net.reachable(net.now)) == got
             checked += 1
     assert checked == 400 and 100 < complete < 350, complete
+
+
+# -- boundaries: exactly at a bound is inside it ---------------------------------------------
+
+
+def _just_beyond(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+@pytest.mark.parametrize(("margin", "far"), [(0.0, False), (2.0, False), (0.0, True),
+                                             (2.0, True)])
+def test_a_walk_takes_a_member_at_exactly_r_max_minus_margin_and_none_beyond(
+        margin: float, far: bool) -> None:
+    p = params(2, margin=margin)
+    x = 18.0 + R - margin
+    pos = {"base": (0.0, 0.0), "antenna-1": (18.0, 0.0),
+           "antenna-2": (_just_beyond(x) if far else x, 0.0), "agent": (80.0, 0.0)}
+    heard = {m: Heard(q, 1.0) for m, q in pos.items() if m != "agent"}
+    view = kn.View(1.0, pos["antenna-1"], heard, frozenset(pos))
+    rank = {a: i for i, a in enumerate(p.antennas)}
+    got = kn.pick_next(p, rank, "antenna-1", view, p.antennas, ("antenna-1",), 1.0, margin)
+    assert got == (None if far else ("antenna-2", R - margin))
+    # the same rule at a node: the Token's margin, not the node's parameter, is applied
+    a1 = ElectionNode("antenna-1", "antenna", params=params(2, margin=7.0))
+    a1.on_tick(1.0, pos["antenna-1"], heard, frozenset(pos))
+    tok = Token("base", "antenna-1", 4, p.antennas, ("antenna-1",), (18.0,), (), margin)
+    sent = a1.on_message(tok, 1.0).messages
+    if far:
+        assert sent[1:] == [Report("antenna-1", "base", 4, "walk", ("antenna-1",), (18.0,), (),
+                                   True)]
+    else:
+        assert sent[1:] == [Token("antenna-1", "antenna-2", 4, p.antennas,
+                                  ("antenna-1", "antenna-2"), (18.0, R - margin), (), margin)]
+
+
+def test_the_bases_recheck_accepts_exactly_r_max_minus_margin_at_the_base_end() -> None:
+    p = dataclasses.replace(params(2), r_max={"base": 30.0, "antenna-1": 20.0,
+                                              "antenna-2": 24.0, "agent": 24.0})
+    two = ("antenna-1", "antenna-2")
+    assert kn.walk_links_ok(p, two, (28.0, 18.0), 2.0)  # base end 30 - 2, antenna-1's 20 - 2
+    assert not kn.walk_links_ok(p, two, (_just_beyond(28.0), 18.0), 2.0)
+    assert not kn.walk_links_ok(p, two, (28.0, _just_beyond(18.0)), 2.0)
+    assert kn.walk_links_ok(p, two, (30.0, 20.0), 0.0)
+    assert not kn.walk_links_ok(p, two, (30.0, _just_beyond(20.0)), 0.0)
+    assert not kn.walk_links_ok(p, two, (18.0,), 2.0)  # a hop per antenna
+    assert not kn.walk_links_ok(p, ("antenna-1", "antenna-1"), (18.0, 0.0), 2.0)
+    assert kn.walk_links_ok(p, (), (), 2.0)
+    # a kept link holds within both ranges: the shorter one bounds it
+    assert kn.kept_links_ok(p, two, (20.0, 20.0))
+    assert not kn.kept_links_ok(p, two, (_just_beyond(20.0), 20.0))
+    assert not kn.kept_links_ok(p, two, (20.0, _just_beyond(20.0)))
+    assert not kn.kept_links_ok(p, two, (20.0,))
+    assert kn.link_holds(p, "antenna-2", "antenna-1", 20.0)
+    assert not kn.link_holds(p, "antenna-2", "antenna-1", _just_beyond(20.0))
+    assert not kn.link_holds(p, "base", "antenna-2", None)
+
+
+def _base_in_round(p: ElectionParams, persisted: int,
+                   alive: frozenset[str] | None = None) -> tuple[ElectionNode, Token]:
+    """A base whose round is walking: its first Token is out."""
+    pos = line(2)
+    alive = frozenset(pos) if alive is None else alive
+    base = ElectionNode("base", "base", params=p, persisted_epoch=persisted)
+    out = base.on_tick(0.0, pos["base"], table(pos, "base", 0.0), alive)
+    assert out.effects == [PersistEpoch(persisted + 1)]
+    out = base.persisted(persisted + 1, 0.01)
+    tok = out.messages[0]
+    assert isinstance(tok, Token) and tok.to == "antenna-1"
+    return base, tok
+
+
+@pytest.mark.parametrize(("persisted", "margin"), [(0, 0.0), (1, 2.0)])
+@pytest.mark.parametrize("far", [False, True])
+def test_the_base_rechecks_every_reported_link_against_the_rounds_margin(
+        persisted: int, margin: float, far: bool) -> None:
+    """The run's first round walks at r_max, later ones (a restarted base too) at r_max -
+    margin; the base commits a walk at exactly that bound and aborts one beyond it."""
+    p = params(2, margin=2.0)
+    base, tok = _base_in_round(p, persisted)
+    assert tok.margin == margin and tok.links == (18.0,)
+    edge = R - margin
+    rep = Report("antenna-1", "base", persisted + 1, "walk", ("antenna-1", "antenna-2"),
+                 (18.0, _just_beyond(edge) if far else edge), (("antenna-2", 8.0, True),), True)
+    out = base.on_message(rep, 0.05)
+    assert out.messages[0] == Ack("base", "antenna-1", persisted + 1, "report:walk")
+    if far:
+        assert out.decision is None and base.committed is None and base.round is None
+        assert out.events == [("round_aborted", f"epoch {persisted + 1}: walk report with a "
+                                                "link beyond range")]
+    else:
+        assert out.decision == Committed(persisted + 1, ("antenna-1", "antenna-2"),
+                                         "antenna-2", True, links=(18.0, edge), margin=margin)
+        assert out.events == [("chain_committed", f"epoch {persisted + 1}: greedy chain of "
+                                                  "every antenna")]
+
+
+def test_the_base_aborts_a_walk_that_chains_a_non_member() -> None:
+    base, _ = _base_in_round(params(2), 0, frozenset({"base", "antenna-1", "agent"}))
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0), (),
+                 True)
+    out = base.on_message(rep, 0.05)
+    assert out.decision is None and base.round is None
+    assert ("round_aborted", "epoch 1: walk report with a link beyond range") in out.events
+
+
+def _chained_antenna(stretch: float = 1.0) -> ElectionNode:
+    p = params(2, stretch_margin=stretch, report_period=0.5)
+    a2 = ElectionNode("antenna-2", "antenna", params=p)
+    c = Committed(3, ("antenna-1", "antenna-2"), "antenna-2", True, links=(18.0, 18.0))
+    assert a2.on_message(c.to_message("antenna-1"), 0.0).decision == c
+    return a2
+
+
+@pytest.mark.parametrize(("d", "want"), [
+    (R - 1.0, None), (_just_beyond(R - 1.0), False), (R, False), (_just_beyond(R), True),
+    (None, True)])
+def test_a_member_reports_its_base_side_link_beyond_r_max_minus_stretch_margin(
+        d: float | None, want: bool | None) -> None:
+    a2 = _chained_antenna()
+    heard = {} if d is None else {"antenna-1": Heard((0.0, 0.0), 1.0)}
+    out = a2.on_tick(1.0, (d or 0.0, 0.0), heard, frozenset())
+    got = [m for m in out.messages if isinstance(m, Stretched)]
+    if want is None:
+        assert got == []
+    else:
+        assert got == [Stretched("antenna-2", "antenna-1", 3, "antenna-2", "antenna-1",
+                                 math.inf if d is None else d, want, 1)]
+        again = a2.on_tick(1.49, (d or 0.0, 0.0), heard, frozenset())
+        assert not [m for m in again.messages if isinstance(m, Stretched)]  # report_period
+        later = a2.on_tick(1.5, (d or 0.0, 0.0), heard, frozenset())
+        assert [m.nonce for m in later.messages if isinstance(m, Stretched)] == [2]
+
+
+@pytest.mark.parametrize(("d", "reason"), [
+    (R - 1.0, None), (_just_beyond(R - 1.0), "stretched"), (R, "stretched"),
+    (_just_beyond(R), "broken")])
+def test_the_base_judges_its_own_first_link_against_r_max_and_the_stretch_margin(
+        d: float, reason: str | None) -> None:
+    p = params(2, period=100.0, min_gap=0.2, report_period=0.5, stretch_margin=1.0)
+    base, _ = _base_in_round(p, 0)
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0), (),
+                 True)
+    assert base.on_message(rep, 0.05).decision is not None  # the round started at 0.0
+    pos = {"base": (0.0, 0.0), "antenna-1": (d, 0.0), "antenna-2": (d + 18.0, 0.0),
+           "agent": (d + 26.0, 0.0)}
+    heard = {"antenna-1": Heard(pos["antenna-1"], 0.3)}
+
+    def started(t: float) -> list[tuple[str, str]]:
+        out = base.on_tick(t, pos["base"], heard, frozenset(pos))
+        return [e for e in out.events if e[0] == "round_started"]
+
+    if reason == "broken":  # urgent: not within min_gap
+        assert started(0.1) == []
+        assert started(0.3) == [("round_started", "epoch 2: broken link base-antenna-1")]
+    elif reason == "stretched":  # it waits report_period
+        assert started(0.3) == [] and started(0.49) == []
+        assert started(0.5) == [("round_started", "epoch 2: stretched link base-antenna-1")]
+    else:  # the period
+        assert started(0.3) == [] and started(0.5) == [] and started(1.3) == []
+
+
+# -- epochs: a newer epoch ends the older round's resends -------------------------------------
+
+
+def _forwarding(p: ElectionParams) -> tuple[ElectionNode, dict[str, Vec]]:
+    """antenna-1 has handed the epoch-1 token on and resends it until acknowledged."""
+    pos = line(2)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    assert [m.to for m in a1.on_message(_token(1), 0.0).messages] == ["base", "antenna-2"]
+    return a1, pos
+
+
+def _resent(a1: ElectionNode, pos: dict[str, Vec], t: float) -> list[Message]:
+    out = a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t), frozenset(pos))
+    return [m for m in out.messages if isinstance(m, (Token, Probe, Report))]
+
+
+def test_round_traffic_of_a_newer_epoch_drops_the_older_resends_and_handled_keys() -> None:
+    p = params(2, resend=0.1, max_resends=15)
+    a1, pos = _forwarding(p)
+    assert [m.epoch for m in _resent(a1, pos, 0.1)] == [1]  # still pending
+    out = a1.on_message(Ack("antenna-2", "antenna-1", 2, "probe"), 0.15)  # epoch 2 exists
+    assert out == Output() and a1.seen == 2
+    assert _resent(a1, pos, 0.3) == [] and a1.next_due() == math.inf
+    out = a1.on_message(_token(2), 0.35)  # the same hop key in the new epoch is new
+    assert [(type(m), m.epoch) for m in out.messages] == [(Ack, 2), (Token, 2)]
+
+
+@pytest.mark.parametrize("epoch", [1, 2])
+def test_a_commit_of_the_current_or_a_newer_epoch_ends_its_round_at_a_node(epoch: int) -> None:
+    p = params(2, resend=0.1, max_resends=15)
+    a1, pos = _forwarding(p)
+    c = Committed(epoch, ("antenna-1", "antenna-2"), "antenna-2", True, links=(18.0, 18.0))
+    assert a1.on_message(c.to_message("base"), 0.05).decision == c
+    assert a1.seen == epoch and _resent(a1, pos, 0.3) == []
+
+
+def test_a_commit_of_an_older_epoch_is_adopted_but_the_round_in_progress_goes_on() -> None:
+    p = params(2, resend=0.1, max_resends=15)
+    a1, pos = _forwarding(p)
+    a1.on_message(_token(5), 0.01)
+    c = Committed(4, ("antenna-1", "antenna-2"), "antenna-2", True, links=(18.0, 18.0))
+    assert a1.on_message(c.to_message("base"), 0.05).decision == c  # I4: a decided fact
+    assert a1.seen == 5 and [m.epoch for m in _resent(a1, pos, 0.2)] == [5]
+
+
+def test_the_base_drops_its_rounds_resends_when_it_decides() -> None:
+    p = params(2, resend=0.1)
+    base, _ = _base_in_round(p, 0)
+    assert base.next_due() == pytest.approx(0.11)
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0), (),
+                 True)
+    assert base.on_message(rep, 0.05).decision is not None
+    assert base._pending == {} and base.next_due() == pytest.approx(0.05 + p.resend)  # gossip
+
+
+# -- a lost member aborts the round in progress -----------------------------------------------
+
+
+def test_a_lost_member_aborts_the_round_at_once_and_the_next_one_leaves_it_out() -> None:
+    p = params(2, min_gap=0.2, period=1.0)
+    base, _ = _base_in_round(p, 0)
+    pos = line(2)
+    alive = frozenset(pos) - {"antenna-2"}
+    out = base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), alive)
+    assert out.events == [("round_aborted", "epoch 1: member lost antenna-2")]
+    assert base.round is None and base._pending == {} and out.effects == []
+    assert _resent_base(base, pos, alive, 0.1) == []  # the aborted round's Token is not resent
+    out = base.on_tick(0.2, pos["base"], table(pos, "base", 0.2), alive)
+    assert out.events == [("round_started", "epoch 2: lost antenna-2")]
+    assert out.effects == [PersistEpoch(2)] and base.round is not None
+    assert base.round.members == ("antenna-1",) and base.round.urgent
+
+
+def _resent_base(base: ElectionNode, pos: dict[str, Vec], alive: frozenset[str],
+                 t: float) -> list[Message]:
+    out = base.on_tick(t, pos["base"], table(pos, "base", t), alive)
+    return [m for m in out.messages if isinstance(m, (Token, Probe, Report))]
+
+
+def test_a_joining_antenna_does_not_abort_the_round_but_starts_the_next() -> None:
+    p = params(2, min_gap=0.2, period=1.0, round_timeout=2.0)
+    pos = line(2)
+    base, _ = _base_in_round(p, 0, frozenset(pos) - {"antenna-2"})
+    assert base.round is not None and base.round.members == ("antenna-1",)
+    out = base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), frozenset(pos))
+    assert out.events == [] and base.round is not None and base.round.epoch == 1
+    assert base._reason == "joined antenna-2"
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1",), (18.0,), (), True)
+    assert base.on_message(rep, 0.1).decision is not None
+    out = base.on_tick(0.2, pos["base"], table(pos, "base", 0.2), frozenset(pos))
+    assert out.events == [("round_started", "epoch 2: joined antenna-2")]
+    r = base.round
+    assert r is not None and r.members == ("antenna-1", "antenna-2")
+
+
+def test_a_lost_antenna_outside_the_round_does_not_abort_it() -> None:
+    p = params(2, min_gap=0.2, period=1.0, round_timeout=2.0)
+    pos = line(2)
+    base, _ = _base_in_round(p, 0, frozenset(pos) - {"antenna-2"})
+    base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), frozenset(pos))  # joins
+    out = base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), frozenset(pos) - {"antenna-2"})
+    assert out.events == [] and base.round is not None and base.round.epoch == 1

@@ -1,4 +1,4 @@
-"""Deterministic simulation testing of the chain election (issue 4).
+"""Deterministic simulation testing of the chain election.
 
 A seed draws a small swarm (3-8 antennas), a geometry, a fault schedule (loss, duplication,
 delay and reordering, cuts, crashes and restarts including the base's, false suspicions,
@@ -11,13 +11,16 @@ Section 3.2 for the true positions.
 Odd seeds also tick each node the moment a timer of it is due (`SimNet(when_due=True)`),
 as the real-time port does between control steps.
 
-SWEEP_SEEDS seeds in CI (cheap: ~10 ms each); a hypothesis state machine explores orders no
-seed draws; planted bugs show the harness catches what it should.
+SWEEP_SEEDS seeds in CI (cheap: ~10 ms each; the environment variable ELECTION_DST_SEEDS sets
+fewer for a quick run, e.g. under mutation testing); a hypothesis state machine explores orders
+no seed draws (ELECTION_DST_EXAMPLES examples, 300 by default); planted bugs show the harness
+catches what it should.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import random
 from dataclasses import dataclass
 
@@ -42,8 +45,9 @@ from manet_mesh.election.simnet import (
     default_factory,
 )
 
-SWEEP_SEEDS = 10_000
-CHUNK = 1_000
+SWEEP_SEEDS = int(os.environ.get("ELECTION_DST_SEEDS", "10000"))
+CHUNK = min(1_000, SWEEP_SEEDS)
+EXAMPLES = int(os.environ.get("ELECTION_DST_EXAMPLES", "300"))  # state machine runs
 LIVENESS_BOUND = 6.0  # [s] after faults stop: timeout + period + a round + gossip, with room
 
 
@@ -166,16 +170,17 @@ def run_case(seed: int, factory: Factory = default_factory, *,
     return net
 
 
-@pytest.mark.parametrize("chunk", range(SWEEP_SEEDS // CHUNK))
+@pytest.mark.parametrize("chunk", range(math.ceil(SWEEP_SEEDS / CHUNK)))
 def test_seed_sweep_keeps_every_invariant_and_settles(chunk: int) -> None:
     commits = 0
-    for seed in range(chunk * CHUNK, (chunk + 1) * CHUNK):
+    seeds = range(chunk * CHUNK, min((chunk + 1) * CHUNK, SWEEP_SEEDS))
+    for seed in seeds:
         try:
             net = run_case(seed)
         except InvariantError as exc:
             raise AssertionError(f"seed {seed}: {exc}") from exc
         commits += net.checker.commits
-    assert commits >= CHUNK  # every seed commits at least once
+    assert commits >= len(seeds)  # every seed commits at least once
 
 
 # -- planted bugs: the harness must catch each -----------------------------------------------
@@ -354,7 +359,7 @@ class ElectionMachine(RuleBasedStateMachine):
 
 
 TestElectionMachine = ElectionMachine.TestCase
-TestElectionMachine.settings = settings(max_examples=300, stateful_step_count=60,
+TestElectionMachine.settings = settings(max_examples=EXAMPLES, stateful_step_count=60,
                                         deadline=None)
 
 
