@@ -170,6 +170,7 @@ def run_case(seed: int, factory: Factory = default_factory, *,
     return net
 
 
+@pytest.mark.slow  # 10,000 seeds, ~100 s
 @pytest.mark.parametrize("chunk", range(math.ceil(SWEEP_SEEDS / CHUNK)))
 def test_seed_sweep_keeps_every_invariant_and_settles(chunk: int) -> None:
     commits = 0
@@ -361,6 +362,8 @@ class ElectionMachine(RuleBasedStateMachine):
 TestElectionMachine = ElectionMachine.TestCase
 TestElectionMachine.settings = settings(max_examples=EXAMPLES, stateful_step_count=60,
                                         deadline=None)
+# slow: 300 examples x 60 steps, ~25 s
+TestElectionMachine.pytestmark = [pytest.mark.slow]  # type: ignore[attr-defined]
 
 
 class StaleCommitMachine(ElectionMachine):

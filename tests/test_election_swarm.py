@@ -8,9 +8,13 @@ import signal
 import time
 from pathlib import Path
 
+import pytest
+
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
 from tests.test_swarm_faults import alive, launched, pids_of, stepping, wait_for
+
+pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
 
 def _chains(path: Path) -> list[dict[str, object]]:

@@ -181,6 +181,7 @@ while time.monotonic() < end:
 """
 
 
+@pytest.mark.slow  # starts a writer process and SIGKILLs it
 @pytest.mark.parametrize(("phase", "pause"), [(0.0, 0.0005), (0.9, 0.0005), (0.9, 0.02)])
 def test_sigkill_loses_at_most_one_flush_period(tmp_path: Path, phase: float, pause: float) -> None:
     """Kill a writing child `phase` flush periods after a flush and count what survives.

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -15,11 +17,13 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=600, check=False)
 
 
+@pytest.mark.slow  # ruff over the whole tree in a subprocess
 def test_ruff_clean() -> None:
     proc = _run("ruff", "check", ".")
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
+@pytest.mark.slow  # strict mypy in a subprocess: tens of seconds
 def test_mypy_strict_clean() -> None:
     proc = _run("mypy")
     assert proc.returncode == 0, proc.stdout + proc.stderr

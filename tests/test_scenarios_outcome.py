@@ -14,6 +14,8 @@ from manet_mesh.runlog.writer import RunLogWriter
 from manet_mesh.scenario import load_scenario
 from manet_mesh.sim import SimResult, simulate
 
+pytestmark = pytest.mark.slow  # whole scenarios, 5-45 s each
+
 
 def run_logged(name: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[SimResult, object]:
     sc = load_scenario(name)

@@ -16,6 +16,8 @@ from manet_mesh.sim import simulate
 from manet_mesh.swarm.launcher import run_launch
 from manet_mesh.swarm.plan import plan_launch
 
+pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
+
 
 def _alive(pid: int) -> bool:
     try:

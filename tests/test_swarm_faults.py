@@ -23,6 +23,8 @@ import pytest
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
 
+pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
+
 
 def wait_for(cond: Callable[[], bool], timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from manet_mesh.runlog.nodelog import read_node_log
@@ -17,6 +18,8 @@ from manet_mesh.runlog.reader import read_run
 from manet_mesh.swarm.transport import zenoh_config
 from manet_mesh.wire import Pose, encode
 from tests.test_swarm_faults import launched, pids_of, stepping, wait_for
+
+pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
 
 def garbage(rng: random.Random, step: int) -> list[tuple[str, bytes]]:
