@@ -5,8 +5,8 @@ from __future__ import annotations
 import queue
 import time
 
-from manet_mesh.swarm.launcher import free_port
 from manet_mesh.swarm.bus import Inbound
+from manet_mesh.swarm.launcher import free_port
 from manet_mesh.swarm.transport import Transport
 
 

@@ -22,8 +22,6 @@ the real-time stepper on a fake one, deterministically.
 from __future__ import annotations
 
 import math
-import os
-import signal
 import time
 import uuid
 from collections.abc import Callable
@@ -77,6 +75,11 @@ class Steppable(Protocol):
     def election_tick(self, now: float) -> None: ...
     def hold_still(self, steps: range, phase: float) -> None: ...
     def alive(self) -> frozenset[str]: ...
+    def die(self) -> None: ...
+
+
+class SelfKillError(Exception):
+    """A node's own lockstep `--kill` took it, where `die` returns (an in-memory node)."""
 
 
 # -- lockstep -------------------------------------------------------------------------------
@@ -174,7 +177,8 @@ def _kill_self(proc: Steppable, k: int, t: float, kill_at: float) -> None:
                    f"SIGKILL ({spec}), by itself before step {k}: lockstep kills land on a step",
                    fault=spec, signal="SIGKILL")
     proc.log.flush()
-    os.kill(os.getpid(), signal.SIGKILL)
+    proc.die()
+    raise SelfKillError(spec)
 
 
 # -- real time ------------------------------------------------------------------------------

@@ -105,6 +105,11 @@ class Action:
     signal: int
     kind: str  # event kind: "fault_injected" or "fault_ended"
     detail: str
+    fault: str  # the fault as given on the command line
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signal).name
 
 
 class FaultSchedule:
@@ -115,12 +120,13 @@ class FaultSchedule:
         for i, f in enumerate(faults):
             if f.kind == "kill":
                 steps.append((f.at, i, Action(f.node, signal.SIGKILL, "fault_injected",
-                                              f"SIGKILL ({f.spec()})")))
+                                              f"SIGKILL ({f.spec()})", f.spec())))
             else:
                 steps.append((f.at, i, Action(f.node, signal.SIGSTOP, "fault_injected",
-                                              f"SIGSTOP for {f.duration:g} s ({f.spec()})")))
+                                              f"SIGSTOP for {f.duration:g} s ({f.spec()})",
+                                              f.spec())))
                 steps.append((f.at + f.duration, i, Action(
-                    f.node, signal.SIGCONT, "fault_ended", f"SIGCONT ({f.spec()})")))
+                    f.node, signal.SIGCONT, "fault_ended", f"SIGCONT ({f.spec()})", f.spec())))
         self._steps = sorted(steps, key=lambda s: (s[0], s[1]))
         self._next = 0
 

@@ -129,7 +129,8 @@ class Launcher:
                 c.lost_reported = True
                 if rc != 0:  # t None: the merge puts it at the node's last logged state
                     self.events.append({"t": self.killed_at.get(c.name), "node": c.name,
-                                        "kind": "node_lost", "detail": f"exit status {rc}"})
+                                        "kind": "node_lost", "detail": f"exit status {rc}",
+                                        "fields": {"exit_status": rc}})
                     print(f"launch: {c.name} (pid {c.proc.pid}) ended with status {rc}",
                           file=sys.stderr)
         return running
@@ -138,14 +139,17 @@ class Launcher:
         """Send a scheduled fault's signal to its node, by PID, and record it at sim `t`."""
         child = next(c for c in self.children if c.name == action.node)
         detail = action.detail
-        if child.proc.poll() is not None:
+        sent = child.proc.poll() is None
+        if not sent:
             detail += f"; not sent: the process had already ended ({child.proc.returncode})"
         else:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(child.proc.pid, action.signal)
             if action.signal == signal.SIGKILL:
                 self.killed_at[action.node] = t
-        self.events.append({"t": t, "node": action.node, "kind": action.kind, "detail": detail})
+        self.events.append({"t": t, "node": action.node, "kind": action.kind, "detail": detail,
+                            "fields": {"fault": action.fault, "signal": action.signal_name,
+                                       "sent": sent}})
         print(f"launch: t={t:.1f} s {action.node}: {detail}", file=sys.stderr)
 
     def stop(self) -> None:
@@ -196,7 +200,9 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
                         la.inject(action, t)
             for t, action in faults.left_over():
                 la.events.append({"t": t, "node": action.node, "kind": "fault_not_injected",
-                                  "detail": f"{action.detail}: the run ended first"})
+                                  "detail": f"{action.detail}: the run ended first",
+                                  "fields": {"fault": action.fault,
+                                             "signal": action.signal_name}})
             mon.finish()
     except KeyboardInterrupt:
         la.interrupted = True

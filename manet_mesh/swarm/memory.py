@@ -39,7 +39,10 @@ class MemoryBus:
         return tr
 
     def deliver(self, item: Inbound, sender: str | None) -> None:
+        """To every member but the sender; a crashed member's sends go nowhere."""
         with self.lock:
+            if sender is not None and sender not in self.members:
+                return
             self.sent.append(item)
             targets = [t for n, t in self.members.items() if n != sender]
         for t in targets:

@@ -85,9 +85,12 @@ def _die_with_parent() -> None:
 
 class NodeProcess:
     def __init__(self, cfg: NodeConfig, transport: NodeTransport, log: NodeLogWriter,
-                 wall: Wall | None = None) -> None:
+                 wall: Wall | None = None, die: Callable[[], None] | None = None) -> None:
+        """`wall` and `die` (how a lockstep self-kill ends it: SIGKILL of this OS process)
+        are injected so that several nodes can run in one process in tests."""
         self.cfg, self.tr, self.log = cfg, transport, log
         self.wall = wall or SystemWall()
+        self.die = die or (lambda: os.kill(os.getpid(), signal.SIGKILL))
         self.opts = cfg.options
         self.lockstep = self.opts.clock == "lockstep"
         sc = cfg.scenario

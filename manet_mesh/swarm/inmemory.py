@@ -1,0 +1,154 @@
+"""A whole swarm of real NodeProcess objects in one Python process, over a MemoryBus.
+
+The same node runtime as `manet-mesh launch` (process.py, clocks.py, electionport.py,
+outbox.py), without Zenoh, subprocesses or wall-clock waits, so that its behaviour can be
+tested in a fraction of a second per case:
+- lockstep: every node runs its own lockstep loop in a thread; the barrier makes the outcome
+  independent of thread scheduling, which is what the lockstep clock promises;
+- realtime: one thread steps every node on a fake wall clock that jumps from one due event
+  (a node's control step, an election delivery or timer) to the next, so a real-time run is
+  deterministic here.  Inbound items are handled at those events, in node order.
+Each node writes its own MCAP log to `run_dir/nodes/<name>.mcap`, as in a launched run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from manet_mesh.runlog.nodelog import NodeLogWriter
+from manet_mesh.scenario import Scenario
+from manet_mesh.swarm.clocks import RealtimeStepper, SelfKillError
+from manet_mesh.swarm.memory import MemoryBus
+from manet_mesh.swarm.options import resolve
+from manet_mesh.swarm.process import NodeConfig, NodeProcess
+
+T0_WALL = 1_000_000.0  # fake wall time of sim t = 0 [s since epoch]
+
+
+@dataclass
+class FakeWall:
+    """A wall clock that moves only when told to."""
+
+    now: float = T0_WALL  # [s]
+
+    def time(self) -> float:
+        return self.now
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+@dataclass
+class InMemorySwarm:
+    scenario: Scenario
+    run_dir: Path
+    options: Mapping[str, Any] = field(default_factory=dict)  # run options, as a layer
+    step_timeout: float = 20.0  # lockstep barrier, a test's safety net [wall s]
+
+    def __post_init__(self) -> None:
+        self.opts = resolve(self.options)
+        sc = self.scenario if self.opts.seed is None else self.scenario.with_seed(self.opts.seed)
+        self.scenario = sc
+        self.bus = MemoryBus()
+        self.wall = FakeWall() if self.opts.clock == "realtime" else None
+        self.names = [n.name for n in sc.nodes]
+        self.procs: dict[str, NodeProcess] = {}
+        self.errors: dict[str, BaseException] = {}
+        self.killed: list[str] = []
+        self._logs = contextlib.ExitStack()
+        (self.run_dir / "nodes").mkdir(parents=True, exist_ok=True)
+
+    def __enter__(self) -> InMemorySwarm:
+        for name in self.names:
+            tr = self.bus.transport(name)
+            log = self._logs.enter_context(NodeLogWriter(
+                self.run_dir / "nodes" / f"{name}.mcap", name=name, run_id="mem",
+                incarnation=tr.incarnation, clock=self.opts.clock))
+            log.scenario(self.scenario.to_record())
+            cfg = NodeConfig(name=name, scenario=self.scenario, run_id="mem",
+                             run_dir=self.run_dir, listen="", connect=[], options=self.opts,
+                             t0_wall=T0_WALL if self.wall else 0.0, startup_timeout=5.0,
+                             step_timeout=self.step_timeout)
+            self.procs[name] = NodeProcess(cfg, tr, log, wall=self.wall,
+                                           die=lambda n=name: self.crash(n))  # type: ignore[misc]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._logs.close()
+
+    def crash(self, name: str) -> None:
+        """The node vanishes from the mesh, as a SIGKILLed process would."""
+        self.killed.append(name)
+        self.procs[name].stopping = True
+        self.bus.crash(name)
+
+    # -- lockstep ---------------------------------------------------------------------------
+    def run_lockstep(self, until: Callable[[NodeProcess], None] | None = None) -> None:
+        """Every node's lockstep loop in its own thread, to the end of the run."""
+        def one(proc: NodeProcess) -> None:
+            try:
+                proc.run()
+            except SelfKillError:
+                return  # as a SIGKILL takes it: no goodbye
+            except BaseException as exc:  # reported to the test, never swallowed
+                self.errors[proc.cfg.name] = exc
+            proc.finish()
+
+        threads = [threading.Thread(target=one, args=(p,), name=n, daemon=True)
+                   for n, p in self.procs.items()]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(timeout=self.step_timeout * 10)
+        alive = [th.name for th in threads if th.is_alive()]
+        if alive:
+            for p in self.procs.values():
+                p.stopping = True
+            raise TimeoutError(f"in-memory lockstep nodes did not finish: {alive}")
+
+    # -- real time --------------------------------------------------------------------------
+    def realtime_events(self) -> Iterator[float]:
+        """Step every node on the fake wall clock; yields the sim time of each event so a test
+        can act between events (crash a node, inject bytes, delay a wake-up)."""
+        assert self.wall is not None, "realtime_events needs clock = realtime"
+        speed = self.opts.speed
+        running = {n: RealtimeStepper(p) for n, p in self.procs.items()}
+        for p in self.procs.values():
+            p.drain()  # the liveliness tokens
+        while running:
+            wakes = [s.next_wake() for s in running.values()]
+            for n in running:
+                port = self.procs[n].election
+                if port is not None:
+                    wakes.append(T0_WALL + port.next_wake() / speed)
+            self.wall.now = max(self.wall.now, min(wakes))
+            for n in list(running):
+                proc = self.procs[n]
+                if proc.stopping:
+                    del running[n]
+                    continue
+                proc.drain()
+                if proc.election is not None:
+                    proc.election.between(proc.wall_sim(), proc.node.pos, proc.node.known,
+                                          proc.alive())
+                stepper = running[n]
+                if stepper.next_wake() <= self.wall.now + 1e-9:
+                    proc.drain()
+                    if not stepper.step():
+                        proc.finish()
+                        del running[n]
+            yield (self.wall.now - T0_WALL) * speed
+
+    def run_realtime(self, max_events: int = 1_000_000) -> None:
+        for i, _ in enumerate(self.realtime_events()):
+            if i >= max_events:
+                raise TimeoutError(f"in-memory realtime run exceeded {max_events} events")
+
+    def sim_now(self) -> float:
+        return math.nan if self.wall is None else (self.wall.now - T0_WALL) * self.opts.speed
