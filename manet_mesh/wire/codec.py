@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Collection, Mapping
 from typing import Any
 
@@ -91,15 +90,9 @@ def _checked_envelope(msg: Message) -> dict[str, Any]:
     return env
 
 
-_tls = threading.local()  # one Packer per thread: Packer.pack is ~1 us cheaper than packb
-
-
 def _pack(env: dict[str, Any]) -> bytes:
-    try:
-        packer = _tls.packer
-    except AttributeError:
-        packer = _tls.packer = msgpack.Packer(use_bin_type=True, autoreset=True)
-    buf: bytes = packer.pack(env)
+    # packb, not a cached per-thread Packer: ~1 us slower, but the codec keeps no state
+    buf: bytes = msgpack.packb(env, use_bin_type=True)
     return buf
 
 
