@@ -14,7 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -22,16 +21,9 @@ import pytest
 
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
+from tests.deadlines import scaled, wait_for
 
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
-
-
-def wait_for(cond: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.05)  # polling period of a condition with a deadline, not a sync sleep
 
 
 def alive(pid: int) -> bool:
@@ -63,7 +55,7 @@ def launched(out: Path, *args: str) -> Iterator[subprocess.Popen[bytes]]:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(pgid, signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout=10)
+            proc.wait(timeout=scaled(10))
 
 
 def stepping(out: Path, name: str = "agent", size: int = 30_000) -> Callable[[], bool]:
@@ -78,7 +70,7 @@ def test_sigkill_of_an_antenna_is_survived(tmp_path: Path) -> None:
         wait_for(stepping(tmp_path), 120, "the swarm to step")
         victim = pids_of(tmp_path)["antenna-4"]
         os.kill(victim, signal.SIGKILL)
-        out, _ = proc.communicate(timeout=300)
+        out, _ = proc.communicate(timeout=scaled(300))
         text = out.decode(errors="replace")
         assert proc.returncode == 0, text
     run = read_run(tmp_path)
@@ -99,7 +91,7 @@ def test_ctrl_c_stops_every_node(tmp_path: Path) -> None:
         wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
         wait_for(stepping(tmp_path, size=5_000), 120, "the swarm to step")
         os.kill(proc.pid, signal.SIGINT)
-        proc.communicate(timeout=60)
+        proc.communicate(timeout=scaled(60))
         assert proc.returncode == 130
         pids = pids_of(tmp_path)
         wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
@@ -112,7 +104,7 @@ def test_nodes_exit_when_the_launcher_is_killed(tmp_path: Path) -> None:
         pids = pids_of(tmp_path)
         wait_for(lambda: all(alive(p) for p in pids.values()), 30, "nodes running")
         os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
+        proc.wait(timeout=scaled(10))
         wait_for(lambda: not any(alive(p) for p in pids.values()), 10,
                  "orphaned nodes to notice their parent is gone")
 
@@ -123,7 +115,7 @@ def test_sigterm_to_the_launcher_stops_the_run(tmp_path: Path, sig: signal.Signa
         wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
         wait_for(stepping(tmp_path, size=5_000), 120, "the swarm to step")
         os.kill(proc.pid, sig)
-        proc.communicate(timeout=60)
+        proc.communicate(timeout=scaled(60))
         assert proc.returncode != 0
         pids = pids_of(tmp_path)
         wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
@@ -135,7 +127,7 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
     with launched(tmp_path, "--clock", "realtime", "--speed", "4", "--tc", "0.05",
                   "--duration", "45", "--kill", "antenna-4@12",
                   "--pause", "antenna-2@16+12") as proc:
-        out, _ = proc.communicate(timeout=300)
+        out, _ = proc.communicate(timeout=scaled(300))
         text = out.decode(errors="replace")
         assert proc.returncode == 0, text[-3000:]
     assert not [n for n, p in pids_of(tmp_path).items() if alive(p)]
@@ -171,7 +163,7 @@ def test_scheduled_kill_in_lockstep_lands_on_its_step(tmp_path: Path) -> None:
     """Lockstep: the node kills itself before the first step at or after T, in every run."""
     with launched(tmp_path, "--clock", "lockstep", "--duration", "20",
                   "--kill", "antenna-3@10") as proc:
-        out, _ = proc.communicate(timeout=300)
+        out, _ = proc.communicate(timeout=scaled(300))
         assert proc.returncode == 0, out.decode(errors="replace")[-3000:]
     run = read_run(tmp_path)
     got = [(e["node"], e["kind"], float(e["t"])) for e in run.events

@@ -17,7 +17,8 @@ from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
 from manet_mesh.swarm.transport import zenoh_config
 from manet_mesh.wire import Pose, encode
-from tests.test_swarm_faults import launched, pids_of, stepping, wait_for
+from tests.deadlines import scaled, wait_for
+from tests.test_swarm_faults import launched, pids_of, stepping
 
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
@@ -60,7 +61,7 @@ def test_garbage_on_the_run_keys_is_survived(tmp_path: Path) -> None:
                 if time.monotonic() > deadline:
                     break
                 time.sleep(0.05)  # pacing of the load, not synchronisation
-        out, _ = proc.communicate(timeout=300)
+        out, _ = proc.communicate(timeout=scaled(300))
         assert proc.returncode == 0, out.decode(errors="replace")
     assert sent >= 80
     merged = read_run(tmp_path)
