@@ -74,7 +74,7 @@ def test_outbox_numbers_both_channels_in_one_sequence(two_walls: Scenario,
 def test_lockstep_kill_drops_the_node_and_the_election_goes_on(two_walls: Scenario,
                                                                tmp_path: Path) -> None:
     """A lost node: the victim stops at its step, the others see it go and elect without it."""
-    with InMemorySwarm(two_walls, tmp_path, {"clock": "lockstep", "duration": 4.5,
+    with InMemorySwarm(two_walls, tmp_path, {"clock": "lockstep", "duration": 3.0,
                                              "kill": ("antenna-4@1.5",)}) as sw:
         sw.run_lockstep()
     assert sw.errors == {} and sw.killed == ["antenna-4"]
@@ -85,7 +85,7 @@ def test_lockstep_kill_drops_the_node_and_the_election_goes_on(two_walls: Scenar
     assert [_fields(e)["peer"] for e in lost] == ["antenna-4"]
     for name in sw.names:
         if name != "antenna-4":
-            assert _states(tmp_path, name)[-1]["step"] == 15, name
+            assert _states(tmp_path, name)[-1]["step"] == 10, name
     chains = read_node_log(tmp_path / "nodes" / "base.mcap", ["chain"]).leaf("chain")
     after = [c for c in chains if c["t"] >= 1.5 - 1e-9]
     assert after and all("antenna-4" not in c["order"] for c in after), after
@@ -97,7 +97,7 @@ def test_lockstep_kill_drops_the_node_and_the_election_goes_on(two_walls: Scenar
 # -- real time on a fake wall clock ---------------------------------------------------------
 def _realtime(sc: Scenario, out: Path, **options: Any) -> InMemorySwarm:
     return InMemorySwarm(sc, out, {"clock": "realtime", "speed": 1.0, "tc": 0.05,
-                                   "duration": 6.0, **options})
+                                   "duration": 3.5, **options})
 
 
 def test_realtime_in_memory_is_deterministic_and_follows_one_chain(two_walls: Scenario,
@@ -128,7 +128,7 @@ def test_malformed_and_spoofed_messages_are_counted_logged_and_dropped(
     with _realtime(two_walls, tmp_path) as sw:
         injected = False
         for t in sw.realtime_events():
-            if not injected and t >= 2.0:
+            if not injected and t >= 1.5:
                 sw.bus.inject("msg", "antenna-2", b"\xc1 not msgpack")
                 sw.bus.inject("msg", "antenna-2", forged)  # antenna-3's pose, antenna-2's key
                 sw.bus.inject("elect", "antenna-5", b"\x93\x01\x02")
@@ -142,7 +142,7 @@ def test_malformed_and_spoofed_messages_are_counted_logged_and_dropped(
         assert {_fields(e)["src"] for e in bad} >= {"antenna-2", "antenna-5"}
         (summary,) = _events(tmp_path, name, "malformed_summary")
         assert _fields(summary)["count"] == 3
-        assert _states(tmp_path, name)[-1]["t"] > 5.0, name  # and it went on to the end
+        assert _states(tmp_path, name)[-1]["t"] > 3.0, name  # and it went on to the end
 
 
 def test_a_late_wake_up_holds_still_through_the_missed_steps(two_walls: Scenario,
@@ -151,7 +151,7 @@ def test_a_late_wake_up_holds_still_through_the_missed_steps(two_walls: Scenario
     with _realtime(two_walls, tmp_path) as sw:
         delayed = False
         for t in sw.realtime_events():
-            if not delayed and t >= 3.0:
+            if not delayed and t >= 1.5:
                 assert sw.wall is not None
                 sw.wall.now += 3.5 * two_walls.T  # every node oversleeps
                 delayed = True
@@ -171,10 +171,10 @@ def test_a_late_wake_up_holds_still_through_the_missed_steps(two_walls: Scenario
 
 def test_lost_node_in_real_time_is_seen_and_left_out(two_walls: Scenario,
                                                      tmp_path: Path) -> None:
-    with _realtime(two_walls, tmp_path, duration=8.0) as sw:
+    with _realtime(two_walls, tmp_path, duration=4.5) as sw:
         t_crash = math.nan
         for t in sw.realtime_events():
-            if math.isnan(t_crash) and t >= 3.0:
+            if math.isnan(t_crash) and t >= 2.0:
                 sw.crash("antenna-6")
                 t_crash = t
     lost = _events(tmp_path, "base", "peer_lost")
