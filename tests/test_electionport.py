@@ -1,0 +1,173 @@
+"""The election port on its own: key checks, link judgement, release order, how a decision is
+applied, and persistence before sending.  No transport: the port gets bytes and positions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from manet_mesh.election.codec import encode_election
+from manet_mesh.election.messages import Ack, Committed, Output, PersistEpoch
+from manet_mesh.network.link import LinkModel, LinkParams
+from manet_mesh.node import ChainView
+from manet_mesh.scenario import Scenario, load_scenario
+from manet_mesh.swarm.electionport import ElectionPort
+from manet_mesh.swarm.options import resolve
+
+
+@pytest.fixture(scope="module")
+def sc() -> Scenario:
+    return load_scenario("two-walls")
+
+
+@dataclass
+class Fakes:
+    sent: list[tuple[Any, float]] = field(default_factory=list)
+    rejects: list[tuple[str, str | None]] = field(default_factory=list)
+    followed: list[tuple[ChainView, str]] = field(default_factory=list)
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+    order: int = 0
+    epoch_at_send: list[str] = field(default_factory=list)
+    epoch_file: Path | None = None
+
+    def send_election(self, msg: Any, now: float) -> None:
+        self.sent.append((msg, now))
+        if self.epoch_file is not None:
+            self.epoch_at_send.append(self.epoch_file.read_text()
+                                      if self.epoch_file.exists() else "")
+
+    def event(self, t: float, node: str, kind: str, detail: str = "", /, **f: Any) -> None:
+        self.events.append((t, kind, detail))
+
+    def next_order(self) -> int:
+        self.order += 1
+        return self.order
+
+
+def make_port(sc: Scenario, tmp_path: Path, name: str = "antenna-2", clock: str = "realtime",
+              overrides: dict[tuple[str, str], LinkParams] | None = None,
+              ) -> tuple[ElectionPort, Fakes]:
+    names = [n.name for n in sc.nodes]
+    opts = resolve({"clock": clock, "tc": 0.05})
+    link = LinkModel(opts.link(), sc.seed, {n.name: n.r_max for n in sc.nodes}, sc.obstacles,
+                     overrides=overrides or {})
+    fakes = Fakes(epoch_file=tmp_path / "base.epoch")
+    kind = "base" if name == "base" else "agent" if name == "agent" else "antenna"
+    port = ElectionPort(name=name, kind=kind, names=names, scenario=sc,  # type: ignore[arg-type]
+                        options=opts, epoch_file=tmp_path / "base.epoch", link=link,
+                        outbox=fakes, log=fakes,  # type: ignore[arg-type]
+                        reject=lambda r, s: fakes.rejects.append((r, s)),
+                        order=fakes.next_order,
+                        follow=lambda v, how: fakes.followed.append((v, how)))
+    return port, fakes
+
+
+def ack(src: str, to: str, seq: int, t: float, epoch: int = 1) -> bytes:
+    return encode_election(Ack(src, to, epoch, f"k{seq}"), seq, t)
+
+
+def record_deliveries(port: ElectionPort) -> list[Any]:
+    got: list[Any] = []
+
+    def on_message(msg: Any, now: float) -> Output:
+        got.append((msg.src, now))
+        return Output()
+
+    port.node.on_message = on_message  # type: ignore[method-assign]
+    return got
+
+
+def test_a_message_on_another_senders_key_is_rejected_naming_both(sc: Scenario,
+                                                                  tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    port.on_inbound(ack("antenna-1", "antenna-2", 0, 1.0), "antenna-3", (0.0, 0.0), (1.0, 0.0))
+    assert fakes.rejects == [("election src 'antenna-1' on the key of 'antenna-3'",
+                              "antenna-3")]
+    assert port.pending == []
+
+
+def test_garbage_is_rejected_and_own_messages_ignored(sc: Scenario, tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    port.on_inbound(b"\x00garbage", "antenna-1", (0.0, 0.0), (1.0, 0.0))
+    assert len(fakes.rejects) == 1 and fakes.rejects[0][1] == "antenna-1"
+    port.on_inbound(ack("antenna-2", "antenna-1", 0, 1.0), "antenna-2", (0.0, 0.0), (1, 0))
+    assert len(fakes.rejects) == 1 and port.pending == []
+
+
+def test_a_replayed_seq_is_rejected(sc: Scenario, tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    port.on_inbound(ack("antenna-1", "antenna-2", 5, 1.0), "antenna-1", (0.0, 0.0), (1, 0))
+    port.on_inbound(ack("antenna-1", "antenna-2", 5, 1.1), "antenna-1", (0.0, 0.0), (1, 0))
+    assert len(port.pending) == 1 and len(fakes.rejects) == 1
+
+
+def test_real_time_needs_the_senders_pose_and_range(sc: Scenario, tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    port.on_inbound(ack("antenna-1", "antenna-2", 0, 1.0), "antenna-1", None, (0.0, 0.0))
+    port.on_inbound(ack("antenna-3", "antenna-2", 0, 1.0), "antenna-3", (500.0, 0.0), (0, 0))
+    assert port.pending == [] and fakes.rejects == []  # the radio dropped both, silently
+
+
+def test_deliveries_are_released_by_their_delay_not_their_arrival(sc: Scenario,
+                                                                  tmp_path: Path) -> None:
+    slow = {("antenna-1", "antenna-2"): LinkParams(tc=0.2, jitter_kind="constant")}
+    port, _ = make_port(sc, tmp_path, overrides=slow)
+    got = record_deliveries(port)
+    port.ticked_t = 0.0  # as after a first tick
+    port.on_inbound(ack("antenna-1", "antenna-2", 0, 1.0), "antenna-1", (0.0, 0.0), (5, 0))
+    port.on_inbound(ack("antenna-3", "antenna-2", 0, 1.0), "antenna-3", (0.0, 0.0), (5, 0))
+    assert port.next_wake() == pytest.approx(1.05)
+    port.release(1.05 - 1e-6)
+    assert got == []
+    port.release(1.05)
+    assert got == [("antenna-3", 1.05)]
+    port.release(1.3)
+    assert got == [("antenna-3", 1.05), ("antenna-1", 1.3)]
+
+
+def test_lockstep_holds_a_message_until_its_step_and_judges_it_there(sc: Scenario,
+                                                                     tmp_path: Path) -> None:
+    port, _ = make_port(sc, tmp_path, clock="lockstep")
+    got = record_deliveries(port)
+    port.on_inbound(ack("antenna-1", "antenna-2", 0, 0.3), "antenna-1", None, (0.0, 0.0))
+    port.on_inbound(ack("antenna-3", "antenna-2", 0, 0.3), "antenna-3", None, (0.0, 0.0))
+    assert got == []  # not ticked step 1 yet
+    port.tick_poses = {"antenna-1": (10.0, 0.0), "antenna-3": (900.0, 0.0)}
+    port.tick(0.3, (0.0, 0.0), {}, frozenset({"antenna-2"}))
+    assert [s for s, _ in got] == ["antenna-1"]  # antenna-3 was out of range at that step
+
+
+def test_a_decision_is_followed_in_its_order_in_real_time(sc: Scenario,
+                                                          tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    d = Committed(4, ("antenna-7", "antenna-2", "antenna-5"), "antenna-5", complete=False)
+    port.carry_out(Output(decision=d), 2.0)
+    ((view, how),) = fakes.followed
+    names = [n.name for n in sc.nodes]
+    assert [names[i] for i in view.order] == ["antenna-7", "antenna-2", "antenna-5"]
+    assert view.epoch == 4 and names[view.agent_link or 0] == "antenna-5"
+    assert how == "partial"
+
+
+def test_lockstep_decisions_wait_for_the_step_marker(sc: Scenario, tmp_path: Path) -> None:
+    d = Committed(4, ("antenna-1",), None, complete=True, kept=True)
+    antenna, fa = make_port(sc, tmp_path, clock="lockstep")
+    antenna.carry_out(Output(decision=d), 2.0)
+    assert fa.followed == [] and antenna.elected is None
+    base, fb = make_port(sc, tmp_path, name="base", clock="lockstep")
+    base.carry_out(Output(decision=d), 2.0)
+    assert fb.followed == [] and base.elected == d and base.how(d) == "complete, kept"
+
+
+def test_an_epoch_is_persisted_before_anything_of_it_is_sent(sc: Scenario,
+                                                             tmp_path: Path) -> None:
+    base, fakes = make_port(sc, tmp_path, name="base")
+    base.carry_out(Output(messages=[Ack("base", "antenna-1", 7, "k")],
+                          effects=[PersistEpoch(7)]), 1.0)
+    assert fakes.epoch_at_send and fakes.epoch_at_send[0] == "7"
+    assert (tmp_path / "base.epoch").read_text() == "7"
+    again, _ = make_port(sc, tmp_path, name="base")  # a restarted base reads it back
+    assert again.node.durable == 7 and again.node.seen == 7
