@@ -13,7 +13,7 @@ import pytest
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
 from tests.deadlines import scaled, wait_for
-from tests.test_swarm_faults import alive, launched, pids_of, stepping
+from tests.test_swarm_faults import alive, assert_run_ended, launched, pids_of, stepping
 
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
@@ -40,7 +40,7 @@ def test_kill_9_mid_chain_antenna_new_epoch_within_2_s(tmp_path: Path) -> None:
         os.kill(pids_of(tmp_path)[victim], signal.SIGKILL)
         t_kill = (time.time() - run["t0_wall"]) * run["options"]["speed"]  # [sim s]
         out, _ = proc.communicate(timeout=scaled(400))
-        assert proc.returncode == 0, out.decode(errors="replace")[-2000:]
+        assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"))
     after = [c for c in _chains(base_log) if float(c["t"]) >= t_kill - 0.3]
     without = [c for c in after if victim not in c["order"]]
     assert without, f"no epoch without {victim} after the kill"

@@ -1,15 +1,21 @@
-"""Scenario files: built-ins, validation errors (file + field path), initial positions."""
+"""Scenario files: built-ins, validation errors (file + field path, every problem at once),
+initial positions."""
 
 from __future__ import annotations
 
 import copy
 import itertools
 import math
+import re
+import tomllib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 from manet_mesh import initial
 from manet_mesh.geometry import as_segment_array, point_segment_distances
@@ -23,6 +29,7 @@ from manet_mesh.scenario import (
     load_scenario,
     parse_scenario,
 )
+from manet_mesh.tomlfields import unknown_key_message
 
 SRC = "x.toml"
 
@@ -436,6 +443,232 @@ def test_unknown_builtin_lists_the_builtins() -> None:
         load_scenario("no-such-scenario")
     assert "no-such-scenario" in str(info.value)
     assert all(n in str(info.value) for n in builtin_names())
+
+
+# -- every problem at once ----------------------------------------------------------------
+
+
+def problems_of(data: dict[str, Any]) -> list[tuple[str, str]]:
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data, SRC)
+    err = info.value
+    assert (err.field, err.expected) == err.problems[0]
+    return err.problems
+
+
+def test_three_independent_mistakes_are_reported_together(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text(
+        MINIMAL_TOML.replace("T = 0.3", "T = -0.3")
+        .replace("count = 3", 'count = "3"')
+        .replace('kind = "robot"', 'kind = "drone"')
+    )
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(f)
+    err = info.value
+    assert [field for field, _ in err.problems] == ["antennas.count", "agent.kind", "T"]
+    assert (err.source, err.field) == (str(f), "antennas.count")
+    lines = str(err).splitlines()
+    assert lines[0] == f"{f}: 3 problems:"
+    assert lines[1:] == [
+        "  field 'antennas.count': expected an integer, got '3'",
+        "  field 'agent.kind': expected one of robot, human, got 'drone'",
+        "  field 'T': expected a number > 0.0, got -0.3",
+    ]
+
+
+def test_misspelt_required_key_names_both_spellings(tmp_path: Path) -> None:
+    f = tmp_path / "typo.toml"
+    f.write_text(MINIMAL_TOML.replace("d_min = 6.0", "dmin = 6.0"))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(f)
+    assert info.value.problems == [
+        ("defaults.d_min", "required field is missing (is 'dmin' a misspelling of it?)"),
+        ("defaults.dmin", "unknown field; did you mean 'd_min'?"),
+    ]
+    assert "'defaults.dmin'" in str(info.value) and "'defaults.d_min'" in str(info.value)
+
+
+def test_a_single_mistake_keeps_the_one_line_message() -> None:
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(doc(T=-0.3), SRC)
+    err = info.value
+    assert str(err) == "x.toml: field 'T': expected a number > 0.0, got -0.3"
+    assert err.problems == [("T", "expected a number > 0.0, got -0.3")]
+
+
+def test_scenario_error_api() -> None:
+    one = ScenarioError("a.toml", "x", "bad")
+    assert (one.source, one.field, one.expected, one.problems) == ("a.toml", "x", "bad",
+                                                                    [("x", "bad")])
+    assert str(one) == "a.toml: field 'x': bad"
+    assert str(ScenarioError.from_problems("a.toml", [("x", "bad")])) == str(one)
+    two = ScenarioError.from_problems("a.toml", [("x", "bad"), ("y.z", "worse")])
+    assert isinstance(two, ValueError) and (two.field, two.expected) == ("x", "bad")
+    assert str(two) == "a.toml: 2 problems:\n  field 'x': bad\n  field 'y.z': worse"
+    with pytest.raises(ValueError, match="at least one"):
+        ScenarioError.from_problems("a.toml", [])
+
+
+def test_unknown_key_message() -> None:
+    assert unknown_key_message("dmin", ["r_max", "d_max", "d_min"]) == (
+        "unknown field; did you mean 'd_min'?")
+    assert unknown_key_message("t", ["T", "seed"]) == "unknown field; did you mean 'T'?"
+    assert unknown_key_message("colour", ["seed", "T"]) == (
+        "unknown field; expected one of T, seed")
+    assert unknown_key_message("clok", ("clock", "speed"), noun="option") == (
+        "unknown option; did you mean 'clock'?")
+
+
+def test_unknown_keys_get_a_did_you_mean_or_the_choices() -> None:
+    assert problems_of(doc(defaults__v_maxx=1.0, defaults__rmax=2.0)) == [
+        ("defaults.rmax", "unknown field; did you mean 'r_max'?"),
+        ("defaults.v_maxx", "unknown field; did you mean 'v_max'?"),
+    ]
+    assert problems_of(doc(agent__route=[{"goal": [0, 50], "tolerance": 1}])) == [
+        ("agent.route[0].tolerance", "unknown field; expected one of goal, via")]
+
+
+def test_bad_points_route_entries_and_obstacles_are_all_reported() -> None:
+    data = doc(
+        antennas__init="explicit",
+        antennas__positions=[[5.0, "a"], [1.0], [2.0, 2.0]],
+        agent__route=[{"goal": [0, "y"]}, {"goal": [0, 1], "via": [1, 1]}, {"goal": [0, 9]}],
+        obstacles=[{"segment": [[0, 0]]}, {}, {"polyline": [[0, 0], [1, math.nan]]}],
+    )
+    assert [field for field, _ in problems_of(data)] == [
+        "antennas.positions[0]",
+        "antennas.positions[1]",
+        "agent.route[0].goal",
+        "agent.route[1].goal",
+        "obstacles[0].segment",
+        "obstacles[1].segment",
+        "obstacles[2].polyline[1]",
+    ]
+
+
+def test_a_bad_limit_is_reported_once_not_by_every_node_inheriting_it() -> None:
+    """The d_min < d_max <= r_max check needs all three: without r_max it is skipped, and a
+    contradiction in [defaults] is not repeated for base, antennas and agent."""
+    assert problems_of(doc(defaults__r_max=..., defaults__d_min=20.0)) == [
+        ("defaults.r_max", "required field is missing")]
+    assert [f for f, _ in problems_of(doc(defaults__d_min=20.0))] == ["defaults.d_max"]
+    assert [f for f, _ in problems_of(doc(defaults__r_max="24", base__r_max=-1.0))] == [
+        "defaults.r_max", "base.r_max"]
+
+
+def test_checks_that_need_the_antenna_count_wait_for_a_usable_one() -> None:
+    data = doc(antennas__count="3", antennas__init="explicit",
+               antennas__positions=[[5.0, 0.0]], antennas__override=[{"index": 9, "v_max": 0}])
+    assert problems_of(data) == [
+        ("antennas.count", "expected an integer, got '3'"),
+        ("antennas.override[0].v_max", "expected a number > 0.0, got 0"),
+    ]
+
+
+def test_a_missing_table_is_one_problem() -> None:
+    assert problems_of(doc(defaults=...)) == [("defaults", "required field is missing")]
+    assert problems_of(doc(agent=[1])) == [("agent", "expected a table")]
+    # an entry that is not a table is one problem, not also one for its missing goal/segment
+    assert problems_of(doc(agent__route=[1, {"goal": [0, 9]}], obstacles=[{"segment": 2}, 3])) == [
+        ("agent.route[0]", "expected a table"),
+        ("obstacles[1]", "expected a table"),  # found as the array is read, as before
+        ("obstacles[0].segment", "expected a list of at least 2 [x, y] points"),
+    ]
+
+
+# Every key of every built-in scenario, removed or misspelt, must be refused by name.
+OPTIONAL = {"seed", "gain", "linger", "antennas.init", "antennas.square", "antennas.center",
+            "agent.v_max", "agent.clearance", "agent.goal_tolerance", "agent.via_tolerance",
+            "obstacles"}
+# Absent, these break a rule of their own rather than being reported as missing.
+OWN_RULE = {"agent.route", "agent.route[].goal", "agent.route[].via", "obstacles[].segment",
+            "obstacles[].polyline"}
+
+
+def key_paths(table: dict[str, Any], prefix: tuple[str | int, ...] = ()
+              ) -> Iterator[tuple[str | int, ...]]:
+    for key, value in table.items():
+        yield (*prefix, key)
+        items = [value] if isinstance(value, dict) else value if isinstance(value, list) else []
+        for i, item in enumerate(items):
+            if isinstance(item, dict):
+                yield from key_paths(item, (*prefix, key) if item is value else (*prefix, key, i))
+
+
+def dotted(steps: tuple[str | int, ...]) -> str:
+    return "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in steps).lstrip(".")
+
+
+def builtin_doc(name: str) -> dict[str, Any]:
+    with (BUILTIN_DIR / f"{name}.toml").open("rb") as fh:
+        return tomllib.load(fh)
+
+
+BUILTIN_KEYS = [(name, steps) for name in builtin_names() for steps in key_paths(builtin_doc(name))]
+BUILTIN_IDS = [f"{name}:{dotted(steps)}" for name, steps in BUILTIN_KEYS]
+
+
+def parent_of(data: dict[str, Any], steps: tuple[str | int, ...]) -> dict[str, Any]:
+    t: Any = data
+    for s in steps[:-1]:
+        t = t[s]
+    assert isinstance(t, dict)
+    return t
+
+
+@pytest.mark.parametrize(("name", "steps"), BUILTIN_KEYS, ids=BUILTIN_IDS)
+def test_removing_any_key_of_a_builtin_is_refused_by_name(
+        name: str, steps: tuple[str | int, ...]) -> None:
+    data = builtin_doc(name)
+    del parent_of(data, steps)[steps[-1]]
+    path, kind = dotted(steps), re.sub(r"\[\d+\]", "[]", dotted(steps))
+    if kind in OPTIONAL:
+        parse_scenario(data, SRC)  # its default takes its place
+        return
+    problems = problems_of(data)
+    if kind in OWN_RULE:  # e.g. an empty route entry, reported at its goal, naming via
+        parent, leaf = path.rpartition(".")[0], str(steps[-1])
+        assert len(problems) == 1
+        assert problems[0][0].startswith(parent) and leaf in problems[0][1], problems
+    else:
+        assert problems == [(path, "required field is missing")]
+
+
+@pytest.mark.parametrize(("name", "steps"), BUILTIN_KEYS, ids=BUILTIN_IDS)
+def test_misspelling_any_key_of_a_builtin_is_refused_naming_both(
+        name: str, steps: tuple[str | int, ...]) -> None:
+    data = builtin_doc(name)
+    parent, key = parent_of(data, steps), str(steps[-1])
+    typo = key + key[-1]
+    parent[typo] = parent.pop(key)
+    path, kind = dotted(steps), re.sub(r"\[\d+\]", "[]", dotted(steps))
+    problems = problems_of(data)
+    assert (f"{path}{key[-1]}", f"unknown field; did you mean '{key}'?") in problems
+    assert len(problems) == (1 if kind in OPTIONAL else 2), problems
+    if kind not in OPTIONAL | OWN_RULE:
+        assert (path, f"required field is missing (is '{typo}' a misspelling of it?)") in problems
+
+
+VALID_KEYS = {str(steps[-1]) for _, steps in BUILTIN_KEYS} | {
+    "linger", "delta", "positions", "center", "override", "index", "goal_tolerance",
+    "via_tolerance", "polyline", "via", "goal", "square", "seed", "gain"}
+
+
+@given(
+    st.sampled_from(BUILTIN_KEYS),
+    st.text("abcdefghijklmnopqrstuvwxyz_TX0", min_size=1, max_size=12),
+)
+def test_any_renamed_key_is_reported_as_unknown(
+        key: tuple[str, tuple[str | int, ...]], new_name: str) -> None:
+    name, steps = key
+    assume(new_name not in VALID_KEYS)
+    data = builtin_doc(name)
+    parent = parent_of(data, steps)
+    parent[new_name] = parent.pop(str(steps[-1]))
+    bad_path = dotted((*steps[:-1], new_name))
+    assert any(f == bad_path and e.startswith("unknown field")
+               for f, e in problems_of(data)), bad_path
 
 
 # -- initial positions (Section 4) ---------------------------------------------------------

@@ -26,6 +26,21 @@ from tests.deadlines import scaled, wait_for
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
 
+def assert_run_ended(out: Path, code: int | None, text: str,
+                     may_fail: tuple[str, ...] = ()) -> None:
+    """The launch ran to its end: exit 0, or 1 where only guarantees in `may_fail` failed (a
+    run cut short by --duration does not reach its goal)."""
+    assert code in (0, 1), text[-3000:]
+    report = json.loads((out / "check.json").read_text())
+    failed = [c["name"] for c in report["checks"]
+              if not c["passed"] and not c.get("informational")]
+    assert (code == 1) == bool(failed), (code, failed)
+    assert set(failed) <= set(may_fail), (failed, text[-3000:])
+
+
+GOAL = ("goals reached in order",)
+
+
 def alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as fh:
@@ -72,7 +87,7 @@ def test_sigkill_of_an_antenna_is_survived(tmp_path: Path) -> None:
         os.kill(victim, signal.SIGKILL)
         out, _ = proc.communicate(timeout=scaled(300))
         text = out.decode(errors="replace")
-        assert proc.returncode == 0, text
+        assert_run_ended(tmp_path, proc.returncode, text)
     run = read_run(tmp_path)
     lost = [e for e in run.events if e["kind"] == "node_lost"]
     assert lost and lost[0]["node"] == "antenna-4" and "-9" in lost[0]["detail"], lost
@@ -128,8 +143,7 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
                   "--duration", "45", "--kill", "antenna-4@12",
                   "--pause", "antenna-2@16+12") as proc:
         out, _ = proc.communicate(timeout=scaled(300))
-        text = out.decode(errors="replace")
-        assert proc.returncode == 0, text[-3000:]
+        assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"), GOAL)
     assert not [n for n, p in pids_of(tmp_path).items() if alive(p)]
     run = read_run(tmp_path)
     faults = [(e["node"], e["kind"], float(e["t"])) for e in run.events
@@ -164,7 +178,7 @@ def test_scheduled_kill_in_lockstep_lands_on_its_step(tmp_path: Path) -> None:
     with launched(tmp_path, "--clock", "lockstep", "--duration", "20",
                   "--kill", "antenna-3@10") as proc:
         out, _ = proc.communicate(timeout=scaled(300))
-        assert proc.returncode == 0, out.decode(errors="replace")[-3000:]
+        assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"), GOAL)
     run = read_run(tmp_path)
     got = [(e["node"], e["kind"], float(e["t"])) for e in run.events
            if e["kind"] in ("fault_injected", "node_lost")]

@@ -18,7 +18,7 @@ from manet_mesh.runlog.reader import read_run
 from manet_mesh.swarm.transport import zenoh_config
 from manet_mesh.wire import Pose, encode
 from tests.deadlines import scaled, wait_for
-from tests.test_swarm_faults import launched, pids_of, stepping
+from tests.test_swarm_faults import assert_run_ended, launched, pids_of, stepping
 
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
@@ -62,7 +62,7 @@ def test_garbage_on_the_run_keys_is_survived(tmp_path: Path) -> None:
                     break
                 time.sleep(0.05)  # pacing of the load, not synchronisation
         out, _ = proc.communicate(timeout=scaled(300))
-        assert proc.returncode == 0, out.decode(errors="replace")
+        assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"))
     assert sent >= 80
     merged = read_run(tmp_path)
     goals = [e for e in merged.events if e["kind"] == "goal_reached"]
