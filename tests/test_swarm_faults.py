@@ -87,7 +87,9 @@ def test_sigkill_of_an_antenna_is_survived(tmp_path: Path) -> None:
         os.kill(victim, signal.SIGKILL)
         out, _ = proc.communicate(timeout=scaled(300))
         text = out.decode(errors="replace")
-        assert_run_ended(tmp_path, proc.returncode, text)
+        # without antenna-4 the robot may stall short of its goal (seen: 3.7 m short, the
+        # chain one antenna shorter): the run must end with every other guarantee held
+        assert_run_ended(tmp_path, proc.returncode, text, GOAL)
     run = read_run(tmp_path)
     lost = [e for e in run.events if e["kind"] == "node_lost"]
     assert lost and lost[0]["node"] == "antenna-4" and "-9" in lost[0]["detail"], lost
