@@ -1,31 +1,54 @@
 """Scenario files (TOML) -> validated, resolved dataclasses.
 
-A scenario is refused before anything runs: every wrong, missing or unknown field raises
-ScenarioError naming the file, the field path and what was expected.  Built-in scenarios live
-in manet_mesh/scenarios/*.toml; a user passes a name or a path to their own file.
+A scenario is refused before anything runs, with every mistake in the file at once: each wrong,
+missing or unknown field is one problem naming the field path and what was expected, and all of
+a file's problems go into one ScenarioError naming the file, so the user fixes them in one
+round instead of one per run.  Checking goes on past a bad field; only a check built on a value
+that is already known to be bad is skipped, since it could only repeat that mistake.  Built-in
+scenarios live in manet_mesh/scenarios/*.toml; a user passes a name or a path to their own file.
 """
 
 from __future__ import annotations
 
 import itertools
-import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from manet_mesh.geometry import Segment
+from manet_mesh.tomlfields import Fields, Problem, Vec, point_problem
 
-Vec = tuple[float, float]
 BUILTIN_DIR = Path(__file__).parent / "scenarios"
+_V = TypeVar("_V")
 
 
 class ScenarioError(ValueError):
-    """A scenario file that cannot be run; the message names file, field and expectation."""
+    """An input file that cannot be used: one or more problems, each a field and expectation.
 
-    def __init__(self, source: str, field: str, expected: str) -> None:
-        super().__init__(f"{source}: field '{field}': {expected}")
+    `field` and `expected` are those of the first problem, so code written when there was only
+    ever one keeps working; `problems` holds them all, in the order they were found.
+    """
+
+    def __init__(self, source: str, field: str, expected: str, *,
+                 problems: Sequence[Problem] = ()) -> None:
         self.source, self.field, self.expected = source, field, expected
+        self.problems: list[Problem] = list(problems) or [(field, expected)]
+        if len(self.problems) == 1:
+            message = f"{source}: field '{field}': {expected}"
+        else:
+            message = f"{source}: {len(self.problems)} problems:" + "".join(
+                f"\n  field '{f}': {e}" for f, e in self.problems)
+        super().__init__(message)
+
+    @classmethod
+    def from_problems(cls, source: str, problems: Sequence[Problem]) -> ScenarioError:
+        """One error for all of a file's problems (at least one), for any loader to raise."""
+        if not problems:
+            raise ValueError("a ScenarioError needs at least one problem")
+        field, expected = problems[0]
+        return cls(source, field, expected, problems=problems)
 
 
 @dataclass(frozen=True)
@@ -103,224 +126,213 @@ class Scenario:
         }
 
 
-class _Fields:
-    """Typed access to one TOML table that remembers what was read, to reject unknown keys."""
-
-    def __init__(self, source: str, table: Any, path: str) -> None:
-        if not isinstance(table, dict):
-            raise ScenarioError(source, path or "<top>", "expected a table")
-        self.source, self.table, self.path, self.seen = source, table, path, set[str]()
-
-    def _name(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def err(self, key: str, expected: str) -> ScenarioError:
-        return ScenarioError(self.source, self._name(key), expected)
-
-    def has(self, key: str) -> bool:
-        return key in self.table
-
-    def raw(self, key: str, default: Any = ...) -> Any:
-        self.seen.add(key)
-        if key not in self.table:
-            if default is ...:
-                raise self.err(key, "required field is missing")
-            return default
-        return self.table[key]
-
-    def number(self, key: str, default: Any = ..., *, lo: float | None = None,
-               hi: float | None = None, strict_lo: bool = False) -> float:
-        v = self.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise self.err(key, f"expected a finite number, got {v!r}")
-        if lo is not None and (v <= lo if strict_lo else v < lo):
-            raise self.err(key, f"expected a number {'>' if strict_lo else '>='} {lo}, got {v}")
-        if hi is not None and v > hi:
-            raise self.err(key, f"expected a number <= {hi}, got {v}")
-        return float(v)
-
-    def integer(self, key: str, default: Any = ..., *, lo: int | None = None) -> int:
-        v = self.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.err(key, f"expected an integer, got {v!r}")
-        if lo is not None and v < lo:
-            raise self.err(key, f"expected an integer >= {lo}, got {v}")
-        return v
-
-    def string(self, key: str, default: Any = ..., *, choices: tuple[str, ...] = ()) -> str:
-        v = self.raw(key, default)
-        if not isinstance(v, str):
-            raise self.err(key, f"expected a string, got {v!r}")
-        if choices and v not in choices:
-            raise self.err(key, f"expected one of {', '.join(choices)}, got {v!r}")
-        return v
-
-    def point(self, key: str, default: Any = ...) -> Vec:
-        return as_point(self.source, self._name(key), self.raw(key, default))
-
-    def points(self, key: str, *, min_len: int = 0) -> tuple[Vec, ...]:
-        v = self.raw(key)
-        if not isinstance(v, list) or len(v) < min_len:
-            raise self.err(key, f"expected a list of at least {min_len} [x, y] points")
-        return tuple(as_point(self.source, f"{self._name(key)}[{i}]", p) for i, p in enumerate(v))
-
-    def table_list(self, key: str) -> list[_Fields]:
-        v = self.raw(key, [])
-        if not isinstance(v, list):
-            raise self.err(key, "expected an array of tables")
-        return [_Fields(self.source, t, f"{self._name(key)}[{i}]") for i, t in enumerate(v)]
-
-    def sub(self, key: str, *, required: bool = True) -> _Fields:
-        return _Fields(self.source, self.raw(key) if required else self.raw(key, {}),
-                       self._name(key))
-
-    def done(self) -> None:
-        unknown = sorted(set(self.table) - self.seen)
-        if unknown:
-            raise self.err(unknown[0], "unknown field (check its spelling)")
-
-
 def as_point(source: str, field: str, v: Any) -> Vec:
-    if (
-        not isinstance(v, list) or len(v) != 2
-        or any(isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c)
-               for c in v)
-    ):
-        raise ScenarioError(source, field, f"expected a point [x, y] of finite numbers, got {v!r}")
+    """`v` as a point, for a caller that wants the first problem raised at once."""
+    why = point_problem(v)
+    if why is not None:
+        raise ScenarioError(source, field, why)
     return float(v[0]), float(v[1])
 
 
-def _limits(f: _Fields, base: dict[str, float] | None) -> dict[str, float]:
-    """r_max, d_max (or delta), d_min, v_max of a node table, falling back to `base`."""
-    dflt: dict[str, Any] = base or {}
+def _sure(value: _V | None) -> _V:
+    """A value parsed with no problem recorded in the file, which is therefore not None."""
+    if value is None:
+        raise AssertionError("a value is unusable but no problem was recorded")
+    return value
+
+
+Limits = dict[str, float | None]  # r_max, d_max, d_min, v_max; None: unusable (reported)
+_NO_LIMITS: Limits = dict.fromkeys(("r_max", "d_max", "d_min", "v_max"))
+
+
+def _limits(f: Fields, base: Limits | None) -> Limits:
+    """r_max, d_max (or delta), d_min, v_max of a node table, falling back to `base`.
+
+    When they contradict each other all four are unusable: a table that inherits them must
+    not report the same contradiction again."""
+    dflt: Limits = base or {}
     r_max = f.number("r_max", dflt.get("r_max", ...), lo=0.0, strict_lo=True)
+    d_max: float | None = None
     if f.has("d_max") and f.has("delta"):
-        raise f.err("delta", "give either d_max or delta, not both")
-    if f.has("delta"):
+        f.problem("delta", "give either d_max or delta, not both")
+    elif f.has("delta"):
         delta = f.number("delta", lo=0.0, hi=1.0, strict_lo=True)
-        if delta >= 1.0:
-            raise f.err("delta", f"expected 0 < delta < 1, got {delta}")
-        d_max = (1.0 - delta) * r_max
+        if delta is not None and delta >= 1.0:
+            f.problem("delta", f"expected 0 < delta < 1, got {delta}")
+        elif delta is not None and r_max is not None:
+            d_max = (1.0 - delta) * r_max
     elif f.has("d_max") or "d_max" not in dflt:
         d_max = f.number("d_max", lo=0.0, strict_lo=True)
     else:  # inherit Delta, not the absolute radius, when only r_max is overridden
-        d_max = dflt["d_max"] / dflt["r_max"] * r_max
+        base_d, base_r = dflt["d_max"], dflt["r_max"]
+        if base_d is not None and base_r is not None and r_max is not None:
+            d_max = base_d / base_r * r_max
     d_min = f.number("d_min", dflt.get("d_min", ...), lo=0.0, strict_lo=True)
     v_max = f.number("v_max", dflt.get("v_max", ...), lo=0.0, strict_lo=True)
-    if not d_min < d_max <= r_max:
-        raise f.err("d_max", f"expected d_min < d_max <= r_max, got d_min={d_min}, "
-                             f"d_max={d_max}, r_max={r_max}")
+    if r_max is not None and d_max is not None and d_min is not None and not (
+            d_min < d_max <= r_max):
+        f.problem("d_max", f"expected d_min < d_max <= r_max, got d_min={d_min}, "
+                           f"d_max={d_max}, r_max={r_max}")
+        return dict(_NO_LIMITS)
     return {"r_max": r_max, "d_max": d_max, "d_min": d_min, "v_max": v_max}
 
 
-def _obstacles(top: _Fields) -> tuple[Segment, ...]:
+def _node(name: str, kind: Literal["base", "antenna", "agent"], limits: Limits) -> NodeSpec:
+    return NodeSpec(name, kind, **{k: _sure(v) for k, v in limits.items()})
+
+
+def _obstacles(top: Fields) -> tuple[Segment, ...] | None:
+    """The wall segments, or None if any obstacle is unusable."""
+    tables = top.table_list("obstacles")
+    if tables is None:
+        return None
     segs: list[Segment] = []
-    for ob in top.table_list("obstacles"):
+    usable = True
+    for ob in tables:
+        pts: tuple[Vec, ...] | None = None
         if ob.has("segment") == ob.has("polyline"):
-            raise ob.err("segment", "each obstacle needs exactly one of segment or polyline")
-        pts = ob.points("segment", min_len=2) if ob.has("segment") else ob.points(
-            "polyline", min_len=2)
-        if ob.has("segment") and len(pts) != 2:
-            raise ob.err("segment", "expected exactly two points [[x1, y1], [x2, y2]]")
+            ob.problem("segment", "each obstacle needs exactly one of segment or polyline")
+        elif ob.has("segment"):
+            pts = ob.points("segment", min_len=2)
+            if pts is not None and len(pts) != 2:
+                ob.problem("segment", "expected exactly two points [[x1, y1], [x2, y2]]")
+                pts = None
+        else:
+            pts = ob.points("polyline", min_len=2)
         ob.done()
-        segs.extend((a[0], a[1], b[0], b[1]) for a, b in itertools.pairwise(pts))
-    return tuple(segs)
+        if pts is None:
+            usable = False
+        else:
+            segs.extend((a[0], a[1], b[0], b[1]) for a, b in itertools.pairwise(pts))
+    return tuple(segs) if usable else None
 
 
-def _agent(top: _Fields, defaults: dict[str, float]) -> tuple[AgentSpec, dict[str, float]]:
+def _route(ag: Fields) -> tuple[Waypoint, ...] | None:
+    """The agent's waypoints, or None if any entry is unusable."""
+    entries = ag.table_list("route")
+    if entries is None:
+        return None
+    route: list[Waypoint] = []
+    last: str | None = None  # kind of the last entry, None when it has none
+    for w in entries:
+        last = None
+        if w.has("goal") == w.has("via"):
+            w.problem("goal", "each route entry needs exactly one of goal = [x, y] "
+                              "or via = [x, y]")
+        else:
+            wk: Literal["goal", "via"] = "goal" if w.has("goal") else "via"
+            last, pos = wk, w.point(wk)
+            if pos is not None:
+                route.append(Waypoint(pos, wk))
+        w.done()
+    if not entries:
+        ag.problem("route", "expected at least one goal, e.g. route = [{ goal = [0, 110] }]")
+    elif last == "via":
+        ag.problem("route", "the last route entry must be a goal, not a via-point")
+    return tuple(route) if len(route) == len(entries) else None
+
+
+def _agent(top: Fields, defaults: Limits) -> tuple[AgentSpec | None, Limits]:
     ag = top.sub("agent")
     kind = ag.string("kind", choices=("robot", "human"))
     limits = _limits(ag, {**defaults, "v_max": 1.0})
-    route: list[Waypoint] = []
-    for i, w in enumerate(ag.table_list("route")):
-        if w.has("goal") == w.has("via"):
-            raise w.err("goal", "each route entry needs exactly one of goal = [x, y] "
-                                "or via = [x, y]")
-        wk: Literal["goal", "via"] = "goal" if w.has("goal") else "via"
-        route.append(Waypoint(w.point(wk), wk))
-        w.done()
-        del i
-    if not route:
-        raise ag.err("route", "expected at least one goal, e.g. route = [{ goal = [0, 110] }]")
-    if route[-1].kind != "goal":
-        raise ag.err("route", "the last route entry must be a goal, not a via-point")
+    route = _route(ag)
+    start = ag.point("start")
+    clearance = ag.number("clearance", 10.0, lo=0.0)
+    goal_tolerance = ag.number("goal_tolerance", 1.0, lo=0.0, strict_lo=True)
+    via_tolerance = ag.number("via_tolerance", 2.0, lo=0.0, strict_lo=True)
+    ag.done()
+    if (kind is None or route is None or start is None or clearance is None
+            or goal_tolerance is None or via_tolerance is None):
+        return None, limits
     spec = AgentSpec(
         kind="robot" if kind == "robot" else "human",
-        start=ag.point("start"),
-        clearance=ag.number("clearance", 10.0, lo=0.0),
-        goal_tolerance=ag.number("goal_tolerance", 1.0, lo=0.0, strict_lo=True),
-        via_tolerance=ag.number("via_tolerance", 2.0, lo=0.0, strict_lo=True),
-        route=tuple(route),
+        start=start,
+        clearance=clearance,
+        goal_tolerance=goal_tolerance,
+        via_tolerance=via_tolerance,
+        route=route,
     )
-    ag.done()
     return spec, limits
 
 
 def parse_scenario(data: dict[str, Any], source: str) -> Scenario:
-    """Validate a decoded TOML document and resolve defaults and overrides."""
-    top = _Fields(source, data, "")
+    """Validate a decoded TOML document and resolve defaults and overrides; a ScenarioError
+    lists every problem found."""
+    problems: list[Problem] = []
+    top = Fields(problems, data, "")
     name = top.string("name")
     dflt = top.sub("defaults")
     defaults = _limits(dflt, None)
     dflt.done()
     base_t = top.sub("base")
     base = base_t.point("position")
-    base_limits = _limits(base_t, {**defaults, "v_max": defaults["v_max"]})
+    base_limits = _limits(base_t, defaults)
     base_t.done()
     ant = top.sub("antennas")
     count = ant.integer("count", lo=1)
     init = ant.string("init", "paper", choices=("paper", "explicit"))
-    positions: tuple[Vec, ...] = ()
+    positions: tuple[Vec, ...] | None = ()
     if init == "explicit":
         positions = ant.points("positions")
-        if len(positions) != count:
-            raise ant.err("positions", f"expected {count} points (antennas.count), "
-                                       f"got {len(positions)}")
-    elif ant.has("positions"):
-        raise ant.err("positions", "only allowed with init = \"explicit\"")
+        if positions is not None and count is not None and len(positions) != count:
+            ant.problem("positions", f"expected {count} points (antennas.count), "
+                                     f"got {len(positions)}")
+    elif ant.has("positions") and init is not None:
+        ant.problem("positions", "only allowed with init = \"explicit\"")
     square = ant.number("square", 50.0, lo=0.0, strict_lo=True)
     center = ant.point("center", [0.0, 0.0])
-    per_antenna = [dict(defaults) for _ in range(count)]
+    per_antenna = [dict(defaults) for _ in range(count or 0)]
     overridden: set[int] = set()
-    for ov in ant.table_list("override"):
+    for ov in ant.table_list("override") or []:
         idx = ov.integer("index", lo=1)
-        if idx > count:
-            raise ov.err("index", f"expected an antenna index 1..{count}, got {idx}")
-        if idx in overridden:
-            raise ov.err("index", f"antenna {idx} is overridden twice; merge the two tables")
-        overridden.add(idx)
-        per_antenna[idx - 1] = _limits(ov, defaults)
+        if idx is not None and count is not None and idx > count:
+            ov.problem("index", f"expected an antenna index 1..{count}, got {idx}")
+            idx = None
+        elif idx is not None and idx in overridden:
+            ov.problem("index", f"antenna {idx} is overridden twice; merge the two tables")
+            idx = None
+        limits = _limits(ov, defaults)  # checked even when the antenna it is for is unknown
+        if idx is not None:
+            overridden.add(idx)
+            if idx <= len(per_antenna):  # per_antenna is empty when count is unusable
+                per_antenna[idx - 1] = limits
         ov.done()
     ant.done()
     agent, agent_limits = _agent(top, defaults)
-    nodes = (
-        NodeSpec("base", "base", **base_limits),
-        *(NodeSpec(f"antenna-{i + 1}", "antenna", **lim) for i, lim in enumerate(per_antenna)),
-        NodeSpec("agent", "agent", **agent_limits),
-    )
     T = top.number("T", lo=0.0, strict_lo=True)
-    scenario = Scenario(
-        name=name,
-        source=source,
-        seed=top.integer("seed", 0, lo=0),
-        duration=top.number("duration", lo=0.0, strict_lo=True),
-        T=T,
-        gain=top.number("gain", 0.5, lo=0.0, strict_lo=True),
-        linger=top.number("linger", 5.0, lo=0.0),
-        nodes=nodes,
-        base=base,
-        antenna_init=init,  # type: ignore[arg-type]
-        antenna_positions=positions,
-        init_square=square,
-        init_center=center,
-        agent=agent,
-        obstacles=_obstacles(top),
-    )
-    if scenario.gain * T >= 1.0:
-        raise top.err("gain", f"gain * T must be < 1 for a stable discrete CLIK, got "
-                              f"{scenario.gain} * {T}")
+    seed = top.integer("seed", 0, lo=0)
+    duration = top.number("duration", lo=0.0, strict_lo=True)
+    gain = top.number("gain", 0.5, lo=0.0, strict_lo=True)
+    linger = top.number("linger", 5.0, lo=0.0)
+    obstacles = _obstacles(top)
+    if gain is not None and T is not None and gain * T >= 1.0:
+        top.problem("gain", f"gain * T must be < 1 for a stable discrete CLIK, got "
+                            f"{gain} * {T}")
     top.done()
-    return scenario
+    if problems:
+        raise ScenarioError.from_problems(source, problems)
+    return Scenario(
+        name=_sure(name),
+        source=source,
+        seed=_sure(seed),
+        duration=_sure(duration),
+        T=_sure(T),
+        gain=_sure(gain),
+        linger=_sure(linger),
+        nodes=(
+            _node("base", "base", base_limits),
+            *(_node(f"antenna-{i + 1}", "antenna", lim) for i, lim in enumerate(per_antenna)),
+            _node("agent", "agent", agent_limits),
+        ),
+        base=_sure(base),
+        antenna_init="explicit" if init == "explicit" else "paper",
+        antenna_positions=_sure(positions),
+        init_square=_sure(square),
+        init_center=_sure(center),
+        agent=_sure(agent),
+        obstacles=_sure(obstacles),
+    )
 
 
 def builtin_names() -> list[str]:
