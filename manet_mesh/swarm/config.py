@@ -44,14 +44,5 @@ def load_launch_config(name_or_path: str) -> dict[str, Any]:
                          else "unknown key; a config file holds a [launch] table and an "
                               "optional description"))
     if problems:
-        raise config_error(source, problems)
+        raise ScenarioError.from_problems(source, problems)
     return options
-
-
-def config_error(source: str, problems: list[tuple[str, str]]) -> ScenarioError:
-    """One error for every problem of a file (ScenarioError: the CLI reports it as bad input)."""
-    err = ScenarioError(source, *problems[0])
-    if len(problems) > 1:
-        lines = "\n".join(f"  field '{f}': {e}" for f, e in problems)
-        err.args = (f"{source}: {len(problems)} problems:\n{lines}",)
-    return err

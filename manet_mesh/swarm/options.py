@@ -16,7 +16,6 @@ by comparing a value with its default.  Light module: no Zenoh import, so `sim` 
 from __future__ import annotations
 
 import argparse
-import difflib
 import math
 import typing
 from collections.abc import Mapping, Sequence
@@ -24,6 +23,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Any, Literal
 
 from manet_mesh.network.link import LinkParams
+from manet_mesh.tomlfields import unknown_key_message
 
 Clock = Literal["lockstep", "realtime"]
 ChainOwner = Literal["election", "supervisor"]
@@ -285,10 +285,7 @@ def options_from_table(table: Mapping[str, Any]) -> tuple[dict[str, Any], list[t
     for key, value in table.items():
         d = by_name.get(key)
         if d is None:
-            close = difflib.get_close_matches(key, list(by_name), n=1)
-            problems.append((f"launch.{key}", "unknown option" + (
-                f"; did you mean {close[0]!r}?" if close else
-                f"; expected one of {', '.join(by_name)}")))
+            problems.append((f"launch.{key}", unknown_key_message(key, by_name, noun="option")))
             continue
         try:
             out[key] = check_value(d, value, "launch.")
