@@ -607,3 +607,30 @@ def test_a_lost_antenna_outside_the_round_does_not_abort_it() -> None:
     base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), frozenset(pos))  # joins
     out = base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), frozenset(pos) - {"antenna-2"})
     assert out.events == [] and base.round is not None and base.round.epoch == 1
+
+
+# -- small pieces the rest relies on ---------------------------------------------------------
+
+
+def test_a_node_that_follows_no_chain_says_so() -> None:
+    a1 = ElectionNode("antenna-1", "antenna", params=params(2))
+    assert a1.status(0.0) == "none" and a1.chained is None and a1.committed is None
+
+
+def test_an_output_extended_keeps_the_latest_decision() -> None:
+    c1 = Committed(1, ("antenna-1",), None, True)
+    c2 = Committed(2, ("antenna-2",), None, False)
+    out = Output(events=[("a", "1")])
+    out.extend(Output(messages=[c1.to_message("base")], decision=c1, events=[("b", "2")],
+                      effects=[PersistEpoch(1)]))
+    assert out == Output([c1.to_message("base")], [PersistEpoch(1)], c1, [("a", "1"), ("b", "2")])
+    out.extend(Output())
+    assert out.decision == c1  # nothing new decided: the decision stays
+    out.extend(Output(decision=c2))
+    assert out.decision == c2
+
+
+def test_rank_is_the_index_order_and_a_non_antenna_ranks_last() -> None:
+    p = params(3)
+    assert [p.rank(a) for a in p.antennas] == [0, 1, 2]
+    assert p.rank("agent") == p.rank("base") == p.rank("nobody") == 3
