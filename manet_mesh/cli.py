@@ -81,18 +81,24 @@ def _launch(args: argparse.Namespace) -> int:
         print(f"manet-mesh launch: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else default_out_dir(plan.scenario)
     status, la = run_launch(plan, out)
-    if status == EXIT_INTERRUPTED:
-        return status
+    interrupted = status == EXIT_INTERRUPTED  # what ran until then is merged and kept
     if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
         print("manet-mesh launch: no node log was written", file=sys.stderr)
-        return EXIT_RUN_FAILED
+        return EXIT_INTERRUPTED if interrupted else EXIT_RUN_FAILED
     report = merge_run(out, extra_events=la.events)
     if report.truncated:
         cut = ", ".join(str(p) for p in report.truncated)
         print(f"  truncated node logs (recovered up to the cut): {cut}")
-    summary = post_process(out, plots=not args.no_plots)
+    try:
+        summary = post_process(out, plots=not args.no_plots)
+    except RuntimeError:
+        if interrupted:  # before the first step: nothing to summarise
+            return EXIT_INTERRUPTED
+        raise
     _print_summary(summary, out, not args.no_plots)
     verdict = _verdict(out)
+    if interrupted:
+        return EXIT_INTERRUPTED
     if status != 0:
         print("manet-mesh launch: a node process failed (see OUT/nodes/*.stderr)",
               file=sys.stderr)

@@ -162,9 +162,12 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
     lost = [float(e["t"]) for e in base.events
             if e["kind"] == "peer_lost" and e["detail"].startswith("antenna-2 ")]
     assert lost and 16.0 < lost[0] < 28.5, lost  # the lease ran out during the pause
-    back = [float(e["t"]) for e in base.events
-            if e["kind"] == "round_started" and "joined antenna-2" in e["detail"]]
-    assert back and back[0] > lost[0], back  # its token came back: a round with it
+    chains = read_node_log(tmp_path / "nodes" / "base.mcap", ["chain"]).leaf("chain")
+    out_of = [float(c["t"]) for c in chains
+              if lost[0] <= float(c["t"]) and "antenna-2" not in c["order"]]
+    back = [float(c["t"]) for c in chains if float(c["t"]) > 28.0 and "antenna-2" in c["order"]]
+    assert out_of, "the base never left the paused antenna out"
+    assert back and back[0] > out_of[0], back  # its token came back: chained again
     a2 = read_node_log(tmp_path / "nodes" / "antenna-2.mcap", ["state"])
     skipped = [e for e in a2.events if e["kind"] == "steps_skipped"]
     assert len(skipped) == 1 and 16.0 <= float(skipped[0]["t"]) <= 17.5, skipped
