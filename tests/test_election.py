@@ -13,6 +13,7 @@ import pytest
 from manet_mesh.election import knowledge as kn
 from manet_mesh.election.messages import (
     Ack,
+    Commit,
     Committed,
     ElectionParams,
     Heard,
@@ -634,3 +635,78 @@ def test_rank_is_the_index_order_and_a_non_antenna_ranks_last() -> None:
     p = params(3)
     assert [p.rank(a) for a in p.antennas] == [0, 1, 2]
     assert p.rank("agent") == p.rank("base") == p.rank("nobody") == 3
+
+
+def test_the_documented_defaults() -> None:
+    p = ElectionParams(base="base", antennas=("antenna-1",), agent=None, r_max={"base": R})
+    assert (p.margin, p.stretch_margin, p.fresh, p.period, p.min_gap, p.round_timeout,
+            p.resend, p.max_resends, p.report_period, p.gossip_period) == (
+        0.0, 1.0, 1.0, 1.0, 0.2, 2.0, 0.1, 15, 0.5, 1.0)
+    c = Committed(1, ("antenna-1",), None, True)
+    assert (c.kept, c.unchained, c.links, c.margin) == (False, (), (), 0.0)
+    assert _token(1).margin == 0.0
+
+
+def test_a_decision_is_the_same_chain_whatever_its_epoch_lengths_and_kept_flag() -> None:
+    c = Committed(3, ("antenna-1", "antenna-2"), "antenna-2", False, kept=False,
+                  unchained=("antenna-3",), links=(18.0, 18.0), margin=2.0)
+    assert c.same_chain(dataclasses.replace(c, epoch=9, kept=True, links=(1.0, 2.0),
+                                            margin=0.0))
+    assert not c.same_chain(None)
+    for change in ({"order": ("antenna-2", "antenna-1")}, {"agent_link": "antenna-1"},
+                   {"agent_link": None}, {"complete": True}, {"unchained": ()}):
+        assert not c.same_chain(dataclasses.replace(c, **change)), change
+    msg = c.to_message("antenna-7")
+    assert msg == Commit("antenna-7", None, 3, c.order, "antenna-2", False, False,
+                         ("antenna-3",), (18.0, 18.0), 2.0)
+    assert Committed.of(msg) == c
+
+
+def test_an_entry_heard_exactly_fresh_ago_counts_and_a_position_is_needed() -> None:
+    p = params(2, fresh=1.0)
+    table_ = {"antenna-1": Heard((3.0, 4.0), 9.0), "agent": Heard((0.0, 2.0), 9.0)}
+    view = kn.View(10.0, (0.0, 0.0), table_, frozenset())
+    assert kn.distance_to(p, view, "antenna-1", 10.0) == 5.0
+    assert kn.distance_to(p, view, "antenna-1", _just_beyond(10.0)) is None
+    assert kn.distance_to(p, view, "antenna-2", 10.0) is None  # never heard
+    assert kn.agent_seen(p, "antenna-2", view, 10.0) == ("antenna-2", 2.0, True)
+    assert kn.agent_seen(p, "antenna-2", view, _just_beyond(10.0)) == ("antenna-2", 2.0, False)
+    assert kn.agent_seen(p, "antenna-2", view, 100.0) == ("antenna-2", 2.0, False)  # however old
+    blind = kn.View(10.0, None, table_, frozenset())  # not ticked yet: no own position
+    assert kn.distance_to(p, blind, "antenna-1", 10.0) is None
+    assert kn.agent_seen(p, "antenna-2", blind, 10.0) is None
+    assert kn.agent_seen(dataclasses.replace(p, agent=None), "antenna-2", view, 10.0) is None
+    unheard = kn.View(10.0, (0.0, 0.0), {"antenna-1": Heard((3.0, 4.0), 9.0)}, frozenset())
+    assert kn.agent_seen(p, "antenna-2", unheard, 10.0) is None
+
+
+def test_the_agent_link_is_the_closest_chained_antenna_fresh_reports_first() -> None:
+    rank = {f"antenna-{i}": i for i in range(1, 5)}
+    order = ("antenna-1", "antenna-2", "antenna-3")
+    seen = (("antenna-1", 9.0, True), ("antenna-2", 3.0, False), ("antenna-3", 9.0, True),
+            ("antenna-4", 1.0, True))  # antenna-4 is not chained
+    assert kn.choose_agent_link(seen, order, None, rank) == "antenna-1"  # fresh, tie: index
+    assert kn.choose_agent_link(seen[1:], order, None, rank) == "antenna-3"
+    assert kn.choose_agent_link(seen[1:2], order, None, rank) == "antenna-2"  # stale only
+    assert kn.choose_agent_link((("antenna-3", 2.0, True), ("antenna-1", 1.0, True)), order,
+                                None, rank) == "antenna-1"
+    assert kn.choose_agent_link(seen[3:], order, "antenna-2", rank) == "antenna-2"  # kept
+    assert kn.choose_agent_link((), order, "antenna-4", rank) is None  # no longer chained
+    assert kn.choose_agent_link((), order, None, rank) is None
+    assert kn.choose_agent_link((("x", 1.0, True), ("antenna-3", 1.0, True)), ("x", "antenna-3"),
+                                None, rank) == "antenna-3"  # an unranked name ranks last
+
+
+def test_a_walk_picks_the_closest_unchained_member_and_breaks_ties_by_index() -> None:
+    p = params(4)
+    rank = {a: i for i, a in enumerate(p.antennas)}
+    heard = {"antenna-1": Heard((10.0, 0.0), 0.0), "antenna-2": Heard((0.0, 10.0), 0.0),
+             "antenna-3": Heard((6.0, 0.0), 0.0), "antenna-4": Heard((0.0, 5.0), 0.0)}
+    view = kn.View(0.0, (0.0, 0.0), heard, frozenset())
+    members = ("antenna-1", "antenna-2", "antenna-3")  # antenna-4 is not a member
+    assert kn.pick_next(p, rank, "base", view, members, (), 0.0, 0.0) == ("antenna-3", 6.0)
+    assert kn.pick_next(p, rank, "base", view, members, ("antenna-3",), 0.0, 0.0) == (
+        "antenna-1", 10.0)
+    assert kn.pick_next(p, rank, "antenna-3", view, members, (), 0.0, 0.0) == (
+        "antenna-1", 10.0)  # never itself
+    assert kn.pick_next(p, rank, "base", view, members, members, 0.0, 0.0) is None

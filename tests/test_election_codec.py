@@ -197,6 +197,7 @@ def test_ack_keys_round_trip_up_to_their_bound(key: str) -> None:
 def test_send_times_round_trip_up_to_their_bound(t: float) -> None:
     got = roundtrip(SAMPLES[Ack], 1, t)
     assert got == Elect("antenna-1", 1, float(t), SAMPLES[Ack])
+    assert isinstance(got, Elect) and type(got.t_send) is float
 
 
 def test_lengths_sent_as_ints_decode_as_floats() -> None:
@@ -487,13 +488,21 @@ def test_long_garbage_is_quoted_shortly_in_a_reason() -> None:
     assert isinstance(got, Reject) and len(got.reason) < 100 and got.src == "antenna-1"
 
 
-@pytest.mark.parametrize("buf", [b"", b"\xc1", b"\x92\x01", b"\x82\xa1v", b"\xdc\xff\xff",
-                                 b"\xc4\x01x", b"\xd4\x01\x00", b"\x91" * 3000,
-                                 msgpack.packb({"v": 1})[:-1], b"\x93\x01\x02\x03extra"])
-def test_malformed_msgpack_is_refused(buf: bytes) -> None:
-    got = decode_election(buf, ROSTER)
-    assert isinstance(got, Reject) and got.src is None
-    assert got.reason.startswith(("malformed msgpack: ", "election envelope is not a map"))
+@pytest.mark.parametrize(("buf", "error"), [
+    (b"", "ValueError"), (b"\xc1", "FormatError"), (b"\x92\x01", "ValueError"),
+    (b"\x82\xa1v", "ValueError"), (b"\xdc\xff\xff", "ValueError"),  # 65535 items promised
+    (b"\xc4\x01x", "ValueError"),  # binary data: none is allowed
+    (b"\xd4\x01\x00", "ValueError"),  # an extension type: none is allowed
+    (b"\x81\x01\x02", "ValueError"),  # a map key that is not a string
+    (b"\x91" * 3000, "StackError"), (msgpack.packb({"v": 1})[:-1], "ValueError"),
+    (b"\x93\x01\x02\x03extra", "ExtraData")])
+def test_malformed_msgpack_is_refused(buf: bytes, error: str) -> None:
+    assert decode_election(buf, ROSTER) == Reject(f"malformed msgpack: {error}")
+
+
+@pytest.mark.parametrize("buf", [b"\xc4\x00", b"\xc7\x00\x05"])
+def test_empty_binary_or_extension_values_are_not_an_envelope(buf: bytes) -> None:
+    assert decode_election(buf, ROSTER) == Reject("election envelope is not a map")
 
 
 def test_oversized_buffers_are_refused_before_unpacking() -> None:

@@ -40,7 +40,9 @@ def test_kill_9_mid_chain_antenna_new_epoch_within_2_s(tmp_path: Path) -> None:
         os.kill(pids_of(tmp_path)[victim], signal.SIGKILL)
         t_kill = (time.time() - run["t0_wall"]) * run["options"]["speed"]  # [sim s]
         out, _ = proc.communicate(timeout=scaled(400))
-        assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"))
+        # killing a relay may break the bridge until the chain heals, and real time on a
+        # loaded machine is not a bound: this test is about the new epoch (below)
+        assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"), None)
     after = [c for c in _chains(base_log) if float(c["t"]) >= t_kill - 0.3]
     without = [c for c in after if victim not in c["order"]]
     assert without, f"no epoch without {victim} after the kill"

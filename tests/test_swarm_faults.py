@@ -27,15 +27,17 @@ pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
 
 
 def assert_run_ended(out: Path, code: int | None, text: str,
-                     may_fail: tuple[str, ...] = ()) -> None:
+                     may_fail: tuple[str, ...] | None = ()) -> None:
     """The launch ran to its end: exit 0, or 1 where only guarantees in `may_fail` failed (a
-    run cut short by --duration does not reach its goal)."""
+    run cut short by --duration does not reach its goal; None: any, for a test that studies
+    something else in a run whose guarantees a fault may break)."""
     assert code in (0, 1), text[-3000:]
     report = json.loads((out / "check.json").read_text())
     failed = [c["name"] for c in report["checks"]
               if not c["passed"] and not c.get("informational")]
     assert (code == 1) == bool(failed), (code, failed)
-    assert set(failed) <= set(may_fail), (failed, text[-3000:])
+    if may_fail is not None:
+        assert set(failed) <= set(may_fail), (failed, text[-3000:])
 
 
 GOAL = ("goals reached in order",)
