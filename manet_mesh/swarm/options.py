@@ -214,7 +214,14 @@ def help_text(d: Declared) -> str:
     bits = [sp.help]
     if sp.unit and sp.unit != "1":
         bits.append(f"[{sp.unit}]")
-    if d.default not in (None, ()) and not isinstance(d.default, bool):
+    if sp.lo is not None and sp.hi is not None:
+        bits.append(f"(in {'(' if sp.lo_open else '['}{sp.lo:g}, {sp.hi:g}"
+                    f"{')' if sp.hi_open else ']'})")
+    elif sp.lo is not None:
+        bits.append(f"({'>' if sp.lo_open else '>='} {sp.lo:g})")
+    if isinstance(d.default, bool):
+        bits.append(f"(default: {'on' if d.default else 'off'})")
+    elif d.default not in (None, ()):
         bits.append(f"(default: {d.default:g})" if isinstance(d.default, float)
                     else f"(default: {d.default})")
     if sp.clocks != CLOCKS:
