@@ -1,4 +1,4 @@
-"""Election round time, trigger to commit at every member, vs antennas and T_c (issue 4).
+"""Election round time, trigger to commit at every member, vs antennas and T_c.
 
     python -m benchmarks.bench_election [--trials N] [--tick S]
 

@@ -64,7 +64,7 @@ def _chain_per_step(chains: list[tuple[float, tuple[str, ...], str | None]], T: 
 @pytest.mark.parametrize("name", ["two-walls", "open-field-unreachable"])
 def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path,
                                                                name: str) -> None:
-    """Issue 4: with T_c = 0 and nothing lost the elected chain is Section 3.2's, each step.
+    """With T_c = 0 and nothing lost the elected chain is Section 3.2's, each step.
 
     Compared: the order and the agent's link in force at every step, and every position.
     Not compared: epoch numbers (a round that ends unchanged still spends its epoch, and a
@@ -105,7 +105,7 @@ def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int
 
 
 def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
-    """Issue acceptance run: real time at 4x, T_c = 50 ms; the log's guarantees all hold."""
+    """Real time at 4x, T_c = 50 ms; the log's guarantees all hold."""
     from manet_mesh.analysis.check import check_run
 
     status, la = run_launch(plan_launch(load_scenario("two-walls"), {
