@@ -13,6 +13,7 @@ import argparse
 import statistics
 import time
 
+from benchmarks.figures import write_json
 from manet_mesh.control.policy import Tuning
 from manet_mesh.node import Node
 from manet_mesh.scenario import load_scenario
@@ -62,9 +63,12 @@ def loop_seconds(name: str, repeat: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--json", metavar="PATH", help="also write the figures here")
     args = parser.parse_args()
+    figures: dict[str, float | int | str] = {}
     for key, value in node_step_us().items():
         print(f"node step {key:<20} {value:8.1f} us")
+        figures[f"node_step_{key}_us"] = value
     for name in ("two-walls", "building"):
         sc = load_scenario(name)
         res = simulate(sc)
@@ -72,6 +76,9 @@ def main() -> None:
         sec = loop_seconds(name, args.repeat)
         print(f"sim loop  {name:<20} {sec:8.3f} s  ({len(res.t)} steps x {len(sc.nodes)} nodes,"
               f" {sec / node_steps * 1e6:.1f} us per node-step incl. radio and supervisor)")
+        figures[f"sim_{name}_s"] = sec
+        figures[f"sim_{name}_per_node_step_us"] = sec / node_steps * 1e6
+    write_json(args.json, figures)
 
 
 if __name__ == "__main__":

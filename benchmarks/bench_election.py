@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import statistics
 
+from benchmarks.figures import write_json
 from manet_mesh.election.messages import ElectionParams, Vec
 from manet_mesh.election.protocol import ElectionNode
 from manet_mesh.election.simnet import Faults, SimNet
@@ -59,7 +60,8 @@ def one_round(n: int, tc: float, loss: float, seed: int, tick: float) -> tuple[f
     return last - start, net.sent - sent0
 
 
-def table(ns: tuple[int, ...], tcs: tuple[float, ...], trials: int, tick: float) -> str:
+def table(ns: tuple[int, ...], tcs: tuple[float, ...], trials: int, tick: float,
+          figures: dict[str, float | int | str]) -> str:
     rows = ["| antennas | T_c [s] | hops | no loss [s] | 5 % loss: median [s] | p90 [s] | "
             "msgs/round |", "|---:|---:|---:|---:|---:|---:|---:|"]
     for n in ns:
@@ -68,6 +70,10 @@ def table(ns: tuple[int, ...], tcs: tuple[float, ...], trials: int, tick: float)
             lossy = [one_round(n, tc, 0.05, s, tick) for s in range(trials)]
             times = sorted(t for t, _ in lossy)
             p90 = times[min(len(times) - 1, int(0.9 * len(times)))]
+            key = f"n{n}_tc{tc * 1e3:g}ms"
+            figures[f"round_{key}_no_loss_s"] = statistics.median(clean)
+            figures[f"round_{key}_loss5_median_s"] = statistics.median(times)
+            figures[f"round_{key}_loss5_p90_s"] = p90
             rows.append(f"| {n} | {tc:g} | {3 * n + 1} | {statistics.median(clean):.3f} | "
                         f"{statistics.median(times):.3f} | {p90:.3f} | "
                         f"{statistics.median(m for _, m in lossy):.0f} |")
@@ -78,8 +84,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=30)
     ap.add_argument("--tick", type=float, default=0.05, help="election tick [sim s]")
+    ap.add_argument("--json", metavar="PATH", help="also write the figures here")
     args = ap.parse_args()
-    print(table((2, 4, 7, 10, 15), (0.0, 0.01, 0.05, 0.1), args.trials, args.tick))
+    figures: dict[str, float | int | str] = {}
+    print(table((2, 4, 7, 10, 15), (0.0, 0.01, 0.05, 0.1), args.trials, args.tick, figures))
+    write_json(args.json, figures)
 
 
 if __name__ == "__main__":

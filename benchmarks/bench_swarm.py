@@ -25,6 +25,7 @@ import threading
 import time
 from pathlib import Path
 
+from benchmarks.figures import write_json
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
 from manet_mesh.swarm.launcher import run_launch
@@ -183,24 +184,32 @@ def main() -> None:
     ap.add_argument("--rt-duration", type=float, default=20.0)
     ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
                     help="chain owner of the runs (the launcher's default: election)")
+    ap.add_argument("--json", metavar="PATH", help="also write the figures here")
     a = ap.parse_args()
+    figures: dict[str, float | int | str] = {"chain": a.chain}
     print(f"chain owner: {a.chain}", flush=True)
     for n in (int(x) for x in a.sizes.split(",") if x):
         try:
             rate = lockstep_rate(n, a.steps, a.chain)
         except RuntimeError as exc:  # a failed size is a result too: report it, go on
             print(f"lockstep  {n:3d} antennas: FAILED: {exc}", flush=True)
+            figures[f"lockstep_n{n}_steps_per_s"] = float("nan")
             continue
         print(f"lockstep  {n:3d} antennas: {rate:7.1f} steps/s", flush=True)
+        figures[f"lockstep_n{n}_steps_per_s"] = rate
     p50, p99 = bare_zenoh_latency()
     print(f"bare zenoh pub/sub, 2 processes: one-way p50 {p50:.2f} ms  p99 {p99:.2f} ms",
           flush=True)
+    figures["bare_zenoh_p50_ms"], figures["bare_zenoh_p99_ms"] = p50, p99
     for n in (int(x) for x in a.rt_sizes.split(",") if x):
         st = realtime_stats(n, a.rt_duration, a.chain)
+        for key, value in st.items():
+            figures[f"realtime_n{n}_{key}"] = value
         print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
               f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
               f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms; RSS median "
               f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
+    write_json(a.json, figures)
 
 
 if __name__ == "__main__":
