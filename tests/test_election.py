@@ -710,3 +710,46 @@ def test_a_walk_picks_the_closest_unchained_member_and_breaks_ties_by_index() ->
     assert kn.pick_next(p, rank, "antenna-3", view, members, (), 0.0, 0.0) == (
         "antenna-1", 10.0)  # never itself
     assert kn.pick_next(p, rank, "base", view, members, members, 0.0, 0.0) is None
+
+
+def _base_with_chain(p: ElectionParams) -> tuple[ElectionNode, dict[str, Vec]]:
+    """A base that committed (antenna-1, antenna-2) in epoch 1, its round started at 0."""
+    base, _ = _base_in_round(p, 0)
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0), (),
+                 True)
+    assert base.on_message(rep, 0.05).decision is not None
+    return base, line(2)
+
+
+@pytest.mark.parametrize("epoch", [1, 0, 2])
+@pytest.mark.parametrize(("broken", "distance", "first", "reason"), [
+    (True, math.inf, 0.2, "broken link antenna-1-antenna-2 (inf m)"),
+    (False, 23.5, 0.5, "stretched link antenna-1-antenna-2 (23.5 m)")])
+def test_a_relayed_stretched_report_starts_a_round_at_the_base(
+        epoch: int, broken: bool, distance: float, first: float, reason: str) -> None:
+    """Broken: urgent (min_gap); merely stretched: not within report_period; about another
+    chain than the one in force (epoch 1): ignored, the period starts the next round."""
+    p = params(2, period=1.0, min_gap=0.2, report_period=0.5)
+    base, pos = _base_with_chain(p)
+    rep = Stretched("antenna-1", "base", epoch, "antenna-2", "antenna-1", distance, broken, 1)
+    assert base.on_message(rep, 0.1) == Output()
+
+    def started(t: float) -> list[tuple[str, str]]:
+        out = base.on_tick(t, pos["base"], table(pos, "base", t), frozenset(pos))
+        return [e for e in out.events if e[0] == "round_started"]
+
+    assert started(0.15) == [] and started(first - 0.01) == []
+    if epoch == 1:
+        assert started(first) == [("round_started", f"epoch 2: {reason}")]
+    else:
+        assert started(first) == [] and started(0.99) == []
+        assert started(1.0) == [("round_started", "epoch 2: period")]
+
+
+def test_a_node_that_follows_no_chain_ignores_stretched_reports() -> None:
+    a1 = ElectionNode("antenna-1", "antenna", params=params(2))
+    rep = Stretched("antenna-2", "antenna-1", 0, "antenna-2", "antenna-1", math.inf, True, 1)
+    assert a1.on_message(rep, 0.1) == Output()
+    base = ElectionNode("base", "base", params=params(2))
+    assert base.on_message(dataclasses.replace(rep, to="base"), 0.1) == Output()
+    assert base._reason == "first round"  # no other trigger recorded

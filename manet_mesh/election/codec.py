@@ -123,17 +123,13 @@ def encode_election(msg: Message, seq: int, t_send: float) -> bytes:
     kind = type(msg).__name__
     if kind not in KINDS:
         raise ValueError(f"not an election message: {kind}")
-    f = {fl.name: _plain(getattr(msg, fl.name)) for fl in fields(msg)}
+    f = {fl.name: getattr(msg, fl.name) for fl in fields(msg)}  # msgpack packs tuples as arrays
     env = {"v": WIRE_VERSION, "type": TYPE, "src": msg.src, "seq": seq, "t_send": t_send,
            "p": {"k": kind, "f": f}}
-    buf: bytes = msgpack.packb(env, use_bin_type=True)
+    buf: bytes = msgpack.packb(env)
     if len(buf) > MAX_MESSAGE_BYTES:
         raise ValueError(f"election {kind} is {len(buf)} B > {MAX_MESSAGE_BYTES} B")
     return buf
-
-
-def _plain(v: Any) -> Any:
-    return [_plain(x) for x in v] if isinstance(v, tuple) else v
 
 
 def decode_election(buf: bytes, roster: Collection[str]) -> Elect | Reject:
