@@ -753,3 +753,67 @@ def test_a_node_that_follows_no_chain_ignores_stretched_reports() -> None:
     base = ElectionNode("base", "base", params=params(2))
     assert base.on_message(dataclasses.replace(rep, to="base"), 0.1) == Output()
     assert base._reason == "first round"  # no other trigger recorded
+
+
+def _base_probing() -> ElectionNode:
+    """The base's periodic round 2 walked only antenna-1: its Probe of the chain of epoch 1
+    (antenna-1, antenna-2) is out."""
+    p = params(2, period=1.0)
+    base, pos = _base_with_chain(p)
+    out = base.on_tick(1.0, pos["base"], table(pos, "base", 1.0), frozenset(pos))
+    assert out.effects == [PersistEpoch(2)]
+    assert [type(m) for m in base.persisted(2, 1.0).messages] == [Token]  # no probe yet
+    walk = Report("antenna-1", "base", 2, "walk", ("antenna-1",), (18.0,), (), True)
+    out = base.on_message(walk, 1.1)
+    assert out.messages[1:] == [Probe("base", "antenna-1", 2, ("antenna-1", "antenna-2"),
+                                      (18.0,), ())]
+    return base
+
+
+@pytest.mark.parametrize(("route", "links", "ok", "want"), [
+    (("antenna-1", "antenna-2"), (18.0, 18.0), True, "kept previous"),
+    (("antenna-1",), (18.0,), False, "previous chain broken: partial chain"),
+    (("antenna-1", "antenna-2"), (18.0, _just_beyond(R)), True,
+     "previous chain broken: partial chain"),
+    (("antenna-1",), (18.0,), True, None)])
+def test_the_probes_report_keeps_the_previous_chain_only_if_every_link_held(
+        route: tuple[str, ...], links: tuple[float, ...], ok: bool, want: str | None) -> None:
+    base = _base_probing()
+    agent = (("antenna-2", 5.0, True),)
+    out = base.on_message(Report("antenna-1", "base", 2, "probe", route, links, agent, ok), 1.2)
+    if want is None:  # a probe report of another path than the one sent
+        assert out.events == [("round_aborted", "epoch 2: probe report of another path")]
+        assert out.decision is None
+    elif want == "kept previous":
+        assert out.events == [("chain_committed", "epoch 2: kept previous")]
+        assert out.decision == Committed(2, ("antenna-1", "antenna-2"), "antenna-2", False,
+                                         kept=True, links=links)
+    else:
+        assert out.events == [("chain_committed", f"epoch 2: {want}")]
+        assert out.decision == Committed(2, ("antenna-1",), None, False,
+                                         unchained=("antenna-2",), links=(18.0,))
+
+
+def test_an_antenna_relays_each_stretched_report_once_toward_the_base() -> None:
+    p = params(3)
+    a2 = ElectionNode("antenna-2", "antenna", params=p)
+    c = Committed(3, ("antenna-1", "antenna-2", "antenna-3"), "antenna-3", True)
+    a2.on_message(c.to_message("antenna-1"), 0.0)
+    rep = Stretched("antenna-3", "antenna-2", 3, "antenna-3", "antenna-2", math.inf, True, 1)
+    relayed = Stretched("antenna-2", "antenna-1", 3, "antenna-3", "antenna-2", math.inf, True, 1)
+    assert a2.on_message(rep, 0.1).messages == [relayed]
+    assert a2.on_message(rep, 0.2).messages == []  # the same report again
+    other = dataclasses.replace(rep, origin="agent", pred="antenna-3", broken=False,
+                                distance=23.5)
+    assert a2.on_message(other, 0.2).messages == [
+        dataclasses.replace(other, src="antenna-2", to="antenna-1")]  # per origin
+    newer = dataclasses.replace(rep, nonce=2, broken=False, distance=23.5)
+    assert a2.on_message(newer, 0.3).messages == [
+        dataclasses.replace(newer, src="antenna-2", to="antenna-1")]
+    assert a2.on_message(dataclasses.replace(rep, nonce=1), 0.4).messages == []  # older
+    stale = dataclasses.replace(rep, epoch=2, nonce=9)
+    assert a2.on_message(stale, 0.5).messages == []  # about a chain it does not follow
+    # the agent follows the chain too, but relays nothing: its link is the chain's end
+    ag = ElectionNode("agent", "agent", params=p)
+    ag.on_message(c.to_message("antenna-3"), 0.0)
+    assert ag.on_message(dataclasses.replace(rep, to="agent"), 0.1).messages == []
