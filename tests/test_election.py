@@ -817,3 +817,99 @@ def test_an_antenna_relays_each_stretched_report_once_toward_the_base() -> None:
     ag = ElectionNode("agent", "agent", params=p)
     ag.on_message(c.to_message("antenna-3"), 0.0)
     assert ag.on_message(dataclasses.replace(rep, to="agent"), 0.1).messages == []
+
+
+# -- the base's rounds, event by event -------------------------------------------------------
+
+
+def test_an_unacknowledged_hop_is_abandoned_after_max_resends_and_logged() -> None:
+    p, pos = params(2, resend=0.1, max_resends=2), line(2)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    a1.on_message(_token(1), 0.0)
+    events = []
+    for t in (0.1, 0.2, 0.3, 0.4):
+        events += a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t),
+                             frozenset(pos)).events
+    assert events == [("hop_abandoned", "epoch 1 token to antenna-2")]
+    assert a1.next_due() == math.inf
+
+
+def test_a_base_that_hears_no_antenna_commits_an_empty_partial_chain() -> None:
+    p = params(2)
+    pos = {"base": (0.0, 0.0), "antenna-1": (100.0, 0.0), "antenna-2": (200.0, 0.0),
+           "agent": (300.0, 0.0)}
+    base = ElectionNode("base", "base", params=p)
+    base.on_tick(0.0, pos["base"], {}, frozenset(pos))  # start-up: waits for poses
+    assert base.round is None
+    out = base.on_tick(p.fresh, pos["base"], {}, frozenset(pos))
+    assert out.events == [("round_started", "epoch 1: first round")]
+    out = base.persisted(1, p.fresh)
+    assert out.events == [("chain_committed", "epoch 1: no previous chain: partial chain")]
+    assert out.decision == Committed(1, (), None, False, unchained=p.antennas)
+
+
+def test_a_round_not_decided_in_time_is_abandoned_and_retried() -> None:
+    p = params(2, round_timeout=0.5, min_gap=0.2)
+    pos = line(2)
+    base = ElectionNode("base", "base", params=p)
+    base.on_tick(0.0, pos["base"], table(pos, "base", 0.0), frozenset(pos))  # never persisted
+    out = base.on_tick(0.49, pos["base"], table(pos, "base", 0.49), frozenset(pos))
+    assert out.events == []
+    out = base.on_tick(0.5, pos["base"], table(pos, "base", 0.5), frozenset(pos))
+    assert out.events == [("round_aborted", "epoch 1: timeout in phase persist"),
+                          ("round_started", "epoch 2: retry after timeout")]
+    assert out.effects == [PersistEpoch(2)]
+
+
+def test_a_higher_epoch_heard_at_the_base_ends_its_round() -> None:
+    base, _ = _base_in_round(params(2), 0)
+    out = base.on_message(Ack("antenna-1", "base", 5, "token"), 0.05)
+    assert out.events == [("round_aborted", "epoch 1: epoch 5 seen")]
+    assert base.round is None and base.seen == 5 and base._pending == {}
+
+
+def test_a_decision_equal_to_the_chain_in_force_spends_its_epoch_only() -> None:
+    p = params(2, period=1.0)
+    base, pos = _base_with_chain(p)
+    first = base.committed
+    base.on_tick(1.0, pos["base"], table(pos, "base", 1.0), frozenset(pos))
+    base.persisted(2, 1.0)
+    rep = Report("antenna-1", "base", 2, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0),
+                 (), True)
+    out = base.on_message(rep, 1.1)
+    assert out.events == [("round_unchanged", "epoch 2: greedy chain of every antenna")]
+    assert out.decision is None and base.committed == first and base.round is None
+    assert base.seen == 2 and base.next_due() == pytest.approx(2.0)  # the next period
+
+
+def test_a_partial_walk_whose_previous_first_link_fails_commits_the_partial_chain() -> None:
+    p = params(2, period=1.0)
+    base, pos = _base_with_chain(p)
+    stale = {"antenna-1": Heard(pos["antenna-1"], 1.0 - p.fresh - 0.01)}
+    base.on_tick(1.0, pos["base"], stale, frozenset(pos))
+    out = base.persisted(2, 1.0)  # nobody heard fresh: the walk ends at once, no probe starts
+    assert out.decision is not None and out.messages == [out.decision.to_message("base")]
+    assert out.events == [("chain_committed", "epoch 2: previous chain broken: partial chain")]
+    assert out.decision == Committed(2, (), None, False, unchained=("antenna-1", "antenna-2"))
+
+
+def test_an_urgent_round_probes_beside_the_walk_and_judges_the_probe_after_it() -> None:
+    p = params(2, period=1.0, min_gap=0.2)
+    base, pos = _base_with_chain(p)
+    out = base.on_tick(0.3, pos["base"], {"antenna-1": Heard(pos["antenna-1"], 0.3)},
+                       frozenset(pos) - {"antenna-2"})  # lost: urgent
+    assert out.events == [("round_started", "epoch 2: lost antenna-2")]
+    alive = frozenset(pos) - {"antenna-2"}
+    base.on_tick(0.31, pos["base"], table(pos, "base", 0.31), alive)
+    sent = base.persisted(2, 0.31).messages
+    assert sent == [Probe("base", "antenna-1", 2, ("antenna-1",), (18.0,), ()),
+                    Token("base", "antenna-1", 2, ("antenna-1",), ("antenna-1",), (18.0,), (),
+                          p.margin)]
+    probe = Report("antenna-1", "base", 2, "probe", ("antenna-1",), (18.0,), (), True)
+    out = base.on_message(probe, 0.35)
+    assert out.decision is None and out.events == []  # kept until the walk is back
+    walk = Report("antenna-1", "base", 2, "walk", ("antenna-1",), (18.0,), (), True)
+    out = base.on_message(walk, 0.4)
+    assert out.events == [("chain_committed", "epoch 2: greedy chain of every antenna")]
+    assert out.decision == Committed(2, ("antenna-1",), None, True, links=(18.0,))
