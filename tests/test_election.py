@@ -13,6 +13,7 @@ import pytest
 from manet_mesh.election import knowledge as kn
 from manet_mesh.election.messages import (
     Ack,
+    AgentSeen,
     Commit,
     Committed,
     ElectionParams,
@@ -715,9 +716,10 @@ def test_a_walk_picks_the_closest_unchained_member_and_breaks_ties_by_index() ->
 def _base_with_chain(p: ElectionParams) -> tuple[ElectionNode, dict[str, Vec]]:
     """A base that committed (antenna-1, antenna-2) in epoch 1, its round started at 0."""
     base, _ = _base_in_round(p, 0)
-    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0), (),
-                 True)
-    assert base.on_message(rep, 0.05).decision is not None
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0),
+                 (("antenna-2", 6.0, True),), True)
+    d = base.on_message(rep, 0.05).decision
+    assert d is not None and d.agent_link == "antenna-2"
     return base, line(2)
 
 
@@ -776,22 +778,26 @@ def _base_probing() -> ElectionNode:
     (("antenna-1", "antenna-2"), (18.0, _just_beyond(R)), True,
      "previous chain broken: partial chain"),
     (("antenna-1",), (18.0,), True, None)])
+@pytest.mark.parametrize("agent", [(("antenna-1", 5.0, True),), ()])
 def test_the_probes_report_keeps_the_previous_chain_only_if_every_link_held(
-        route: tuple[str, ...], links: tuple[float, ...], ok: bool, want: str | None) -> None:
+        route: tuple[str, ...], links: tuple[float, ...], ok: bool, want: str | None,
+        agent: tuple[AgentSeen, ...]) -> None:
+    """Step 4 on the kept chain: the agent's closest antenna, else the previous link (2)."""
     base = _base_probing()
-    agent = (("antenna-2", 5.0, True),)
     out = base.on_message(Report("antenna-1", "base", 2, "probe", route, links, agent, ok), 1.2)
     if want is None:  # a probe report of another path than the one sent
         assert out.events == [("round_aborted", "epoch 2: probe report of another path")]
         assert out.decision is None
     elif want == "kept previous":
         assert out.events == [("chain_committed", "epoch 2: kept previous")]
-        assert out.decision == Committed(2, ("antenna-1", "antenna-2"), "antenna-2", False,
+        assert out.decision == Committed(2, ("antenna-1", "antenna-2"),
+                                         "antenna-1" if agent else "antenna-2", False,
                                          kept=True, links=links)
     else:
         assert out.events == [("chain_committed", f"epoch 2: {want}")]
         assert out.decision == Committed(2, ("antenna-1",), None, False,
                                          unchained=("antenna-2",), links=(18.0,))
+        assert base.committed == out.decision
 
 
 def test_an_antenna_relays_each_stretched_report_once_toward_the_base() -> None:
@@ -913,3 +919,37 @@ def test_an_urgent_round_probes_beside_the_walk_and_judges_the_probe_after_it() 
     out = base.on_message(walk, 0.4)
     assert out.events == [("chain_committed", "epoch 2: greedy chain of every antenna")]
     assert out.decision == Committed(2, ("antenna-1",), None, True, links=(18.0,))
+
+
+def test_a_probe_is_judged_only_by_the_antenna_at_its_position_on_the_path() -> None:
+    p, pos = params(2), line(2)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    path = ("antenna-1", "antenna-2")
+    ack = Ack("antenna-1", "base", 2, "probe")
+    out = a1.on_message(Probe("base", "antenna-1", 2, path, (18.0,), ()), 0.1)
+    assert out.messages == [ack, Probe("antenna-1", "antenna-2", 2, path, (18.0, 18.0), ())]
+    for bad in (Probe("base", "antenna-1", 3, path, (), ()),  # no hop judged: no position
+                Probe("base", "antenna-1", 4, ("antenna-2", "antenna-1"), (18.0,), ()),
+                Probe("base", "antenna-1", 5, path, (18.0, 18.0, 18.0), ())):
+        assert a1.on_message(bad, 0.1).messages == [dataclasses.replace(ack, epoch=bad.epoch)]
+    ag = ElectionNode("agent", "agent", params=p)
+    ag.on_tick(0.0, pos["agent"], table(pos, "agent", 0.0), frozenset(pos))
+    forged = Probe("antenna-2", "agent", 2, ("agent",), (1.0,), ())
+    assert ag.on_message(forged, 0.1).messages == [Ack("agent", "antenna-2", 2, "probe")]
+
+
+def test_the_probes_last_antenna_reports_and_a_broken_link_reports_back_early() -> None:
+    p, pos = params(2), line(2)
+    path = ("antenna-1", "antenna-2")
+    a2 = ElectionNode("antenna-2", "antenna", params=p)
+    a2.on_tick(0.0, pos["antenna-2"], table(pos, "antenna-2", 0.0), frozenset(pos))
+    out = a2.on_message(Probe("antenna-1", "antenna-2", 2, path, (18.0, 18.0), ()), 0.1)
+    assert out.messages[1:] == [Report("antenna-2", "antenna-1", 2, "probe", path,
+                                       (18.0, 18.0), (("antenna-2", 8.0, True),), True)]
+    a1 = ElectionNode("antenna-1", "antenna", params=p)  # antenna-2 a float beyond its r_max
+    a1.on_tick(0.0, (0.0, 0.0), {"antenna-2": Heard((_just_beyond(R), 0.0), 0.0)},
+               frozenset(pos))
+    out = a1.on_message(Probe("base", "antenna-1", 2, path, (18.0,), ()), 0.1)
+    assert out.messages[1:] == [Report("antenna-1", "base", 2, "probe", ("antenna-1",),
+                                       (18.0,), (), False)]
