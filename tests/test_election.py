@@ -759,8 +759,8 @@ def test_a_node_that_follows_no_chain_ignores_stretched_reports() -> None:
 
 def _base_probing() -> ElectionNode:
     """The base's periodic round 2 walked only antenna-1: its Probe of the chain of epoch 1
-    (antenna-1, antenna-2) is out."""
-    p = params(2, period=1.0)
+    (antenna-1, antenna-2) is out; later walks are judged with margin 2 m, kept chains not."""
+    p = params(2, period=1.0, margin=2.0)
     base, pos = _base_with_chain(p)
     out = base.on_tick(1.0, pos["base"], table(pos, "base", 1.0), frozenset(pos))
     assert out.effects == [PersistEpoch(2)]
@@ -792,11 +792,11 @@ def test_the_probes_report_keeps_the_previous_chain_only_if_every_link_held(
         assert out.events == [("chain_committed", "epoch 2: kept previous")]
         assert out.decision == Committed(2, ("antenna-1", "antenna-2"),
                                          "antenna-1" if agent else "antenna-2", False,
-                                         kept=True, links=links)
+                                         kept=True, links=links, margin=0.0)
     else:
         assert out.events == [("chain_committed", f"epoch 2: {want}")]
         assert out.decision == Committed(2, ("antenna-1",), None, False,
-                                         unchained=("antenna-2",), links=(18.0,))
+                                         unchained=("antenna-2",), links=(18.0,), margin=2.0)
         assert base.committed == out.decision
 
 
@@ -953,3 +953,26 @@ def test_the_probes_last_antenna_reports_and_a_broken_link_reports_back_early() 
     out = a1.on_message(Probe("base", "antenna-1", 2, path, (18.0,), ()), 0.1)
     assert out.messages[1:] == [Report("antenna-1", "base", 2, "probe", ("antenna-1",),
                                        (18.0,), (), False)]
+
+
+def test_a_token_is_walked_only_by_the_antenna_at_the_end_of_its_chain() -> None:
+    p, pos = params(2), line(2)
+    for name, role in (("antenna-1", "antenna"), ("agent", "agent")):
+        node = ElectionNode(name, role, params=p)  # type: ignore[arg-type]
+        node.on_tick(0.0, pos[name], table(pos, name, 0.0), frozenset(pos))
+        for chain in ((), ("antenna-2",), (name,)):
+            if chain == (name,) and role == "antenna":
+                continue  # the one that walks (tested above)
+            tok = Token("base", name, 2, p.antennas, chain, (18.0,) * len(chain), ())
+            assert node.on_message(tok, 0.1).messages == [Ack(name, "base", 2, "token")], chain
+            node = ElectionNode(name, role, params=p)  # type: ignore[arg-type]
+            node.on_tick(0.0, pos[name], table(pos, name, 0.0), frozenset(pos))
+
+
+def test_the_bases_next_round_is_due_min_gap_after_an_urgent_trigger() -> None:
+    p = params(2, period=1.0, min_gap=0.2, report_period=0.5, resend=0.1)
+    base, pos = _base_with_chain(p)  # round 1 started at 0.0, decided at 0.05
+    alive = frozenset(pos) - {"antenna-2"}
+    base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), alive)  # lost: urgent
+    base.on_tick(0.16, pos["base"], table(pos, "base", 0.16), alive)  # the gossip goes
+    assert base.round is None and base.next_due() == pytest.approx(0.2)
