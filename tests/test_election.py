@@ -976,3 +976,32 @@ def test_the_bases_next_round_is_due_min_gap_after_an_urgent_trigger() -> None:
     base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), alive)  # lost: urgent
     base.on_tick(0.16, pos["base"], table(pos, "base", 0.16), alive)  # the gossip goes
     assert base.round is None and base.next_due() == pytest.approx(0.2)
+
+
+def test_a_report_is_relayed_hop_by_hop_to_the_predecessor_on_its_route() -> None:
+    p = params(3)
+    a2 = ElectionNode("antenna-2", "antenna", params=p)
+    route = ("antenna-1", "antenna-2", "antenna-3")
+    agent = (("antenna-3", 4.0, True),)
+    rep = Report("antenna-3", "antenna-2", 7, "walk", route, (18.0, 18.0, 18.0), agent, True)
+    out = a2.on_message(rep, 0.1)
+    assert out.messages == [Ack("antenna-2", "antenna-3", 7, "report:walk"),
+                            dataclasses.replace(rep, src="antenna-2", to="antenna-1")]
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    probe = dataclasses.replace(rep, src="antenna-2", to="antenna-1", stage="probe", ok=False)
+    assert a1.on_message(probe, 0.1).messages[1:] == [
+        dataclasses.replace(probe, src="antenna-1", to="base")]
+    off = ElectionNode("antenna-3", "antenna", params=p)  # not on the route: nothing to relay
+    stray = dataclasses.replace(rep, src="antenna-2", to="antenna-3",
+                                route=("antenna-1", "antenna-2"))
+    assert off.on_message(stray, 0.1).messages == [Ack("antenna-3", "antenna-2", 7,
+                                                       "report:walk")]
+
+
+def test_the_base_records_the_highest_epoch_the_caller_persisted() -> None:
+    base = ElectionNode("base", "base", params=params(2), persisted_epoch=4)
+    assert base.durable == 4
+    base.persisted(6, 0.0)
+    assert base.durable == 6
+    base.persisted(5, 0.0)  # a late confirmation of an older write
+    assert base.durable == 6
