@@ -889,11 +889,14 @@ def test_a_decision_equal_to_the_chain_in_force_spends_its_epoch_only() -> None:
     assert base.seen == 2 and base.next_due() == pytest.approx(2.0)  # the next period
 
 
-def test_a_partial_walk_whose_previous_first_link_fails_commits_the_partial_chain() -> None:
+@pytest.mark.parametrize("why", ["stale", "beyond"])
+def test_a_partial_walk_whose_previous_first_link_fails_commits_the_partial_chain(
+        why: str) -> None:
     p = params(2, period=1.0)
     base, pos = _base_with_chain(p)
-    stale = {"antenna-1": Heard(pos["antenna-1"], 1.0 - p.fresh - 0.01)}
-    base.on_tick(1.0, pos["base"], stale, frozenset(pos))
+    heard = ({"antenna-1": Heard(pos["antenna-1"], 1.0 - p.fresh - 0.01)} if why == "stale"
+             else {"antenna-1": Heard((_just_beyond(R), 0.0), 1.0)})
+    base.on_tick(1.0, pos["base"], heard, frozenset(pos))
     out = base.persisted(2, 1.0)  # nobody heard fresh: the walk ends at once, no probe starts
     assert out.decision is not None and out.messages == [out.decision.to_message("base")]
     assert out.events == [("chain_committed", "epoch 2: previous chain broken: partial chain")]
