@@ -120,7 +120,7 @@ def run_lockstep(proc: Steppable) -> None:
         if proc.is_base:  # publishes the chain for step k+1 (and, at k = 0, for step 0)
             proc.supervise(k, t, here)
             if port is not None and k + 1 < steps:
-                _elect_for_next_step(proc, k, t, deadline)
+                _elect_for_next_step(proc, k, t, proc.wall.monotonic() + proc.cfg.step_timeout)
         elif port is not None:
             proc.election_tick(t)
             proc.pump(deadline, lambda k=k: chain_done(proc, k))  # type: ignore[misc]
