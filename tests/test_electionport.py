@@ -135,7 +135,7 @@ def test_lockstep_holds_a_message_until_its_step_and_judges_it_there(sc: Scenari
     port.on_inbound(ack("antenna-1", "antenna-2", 0, 0.3), "antenna-1", None, (0.0, 0.0))
     port.on_inbound(ack("antenna-3", "antenna-2", 0, 0.3), "antenna-3", None, (0.0, 0.0))
     assert got == []  # not ticked step 1 yet
-    port.tick_poses = {"antenna-1": (10.0, 0.0), "antenna-3": (900.0, 0.0)}
+    port.at_step({"antenna-1": (10.0, 0.0), "antenna-3": (900.0, 0.0)})
     port.tick(0.3, (0.0, 0.0), {}, frozenset({"antenna-2"}))
     assert [s for s, _ in got] == ["antenna-1"]  # antenna-3 was out of range at that step
 

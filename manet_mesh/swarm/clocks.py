@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
 from manet_mesh.sim import stop_now
@@ -45,32 +45,48 @@ class SystemWall:
 
 
 class Steppable(Protocol):
-    """What the clocks drive: the step methods and state of a node process."""
+    """What the clocks drive: the step methods of a node process, and what they read of it
+    (read only: a clock changes a node only through these methods)."""
 
-    cfg: Any  # NodeConfig: name, scenario, step_timeout, t0_wall, kill_at
-    opts: Any  # RunOptions
-    wall: Wall
-    stopping: bool
-    t: float
-    duration: float
-    is_base: bool
-    node: Any  # manet_mesh.node.Node
-    election: Any  # ElectionPort | None
-    live: dict[str, str]
-    names: list[str]
-    poses: dict[int, dict[str, Any]]
-    latest: dict[str, Any]
-    chains: dict[int, Any]
-    seen_all: bool
-    log: Any
+    @property
+    def cfg(self) -> Any: ...  # NodeConfig: name, scenario, step_timeout, t0_wall, kill_at
+    @property
+    def opts(self) -> Any: ...  # RunOptions
+    @property
+    def wall(self) -> Wall: ...
+    @property
+    def stopping(self) -> bool: ...
+    @property
+    def duration(self) -> float: ...  # [sim s]
+    @property
+    def is_base(self) -> bool: ...
+    @property
+    def node(self) -> Any: ...  # manet_mesh.node.Node
+    @property
+    def election(self) -> Any: ...  # ElectionPort | None
+    @property
+    def live(self) -> Mapping[str, str]: ...
+    @property
+    def names(self) -> Sequence[str]: ...
+    @property
+    def poses(self) -> Mapping[int, Mapping[str, Any]]: ...
+    @property
+    def latest(self) -> Mapping[str, Any]: ...
+    @property
+    def chains(self) -> Mapping[int, Any]: ...
+    @property
+    def log(self) -> Any: ...
 
+    def begin_step(self, t: float) -> None: ...
     def pump(self, until_wall: float, done: Callable[[], bool] | None = None) -> None: ...
     def send_pose(self, step: int, t: float) -> None: ...
-    def schedule(self, pose: Any, x: float, y: float) -> None: ...
+    def take_poses(self, step: int) -> dict[str, Any]: ...
+    def hear_step(self, step: int, poses: Mapping[str, Any]) -> None: ...
     def release(self, now: float) -> None: ...
     def supervise(self, step: int, t: float, poses: dict[str, Any]) -> None: ...
+    def supervise_live(self, step: int, t: float) -> None: ...
     def publish_chain(self, applies: int, t: float, view: Any) -> None: ...
-    def adopt(self, msg: Any) -> None: ...
+    def apply_chain(self, step: int) -> None: ...
     def control(self, step: int, t: float, deadline_missed: bool) -> None: ...
     def election_tick(self, now: float) -> None: ...
     def hold_still(self, steps: range, phase: float) -> None: ...
@@ -92,7 +108,7 @@ def run_lockstep(proc: Steppable) -> None:
         if proc.stopping:
             return
         t = k * sc.T
-        proc.t = t
+        proc.begin_step(t)
         if kill_at is not None and t >= kill_at - 1e-9:
             _kill_self(proc, k, t, kill_at)
         proc.send_pose(k, t)
@@ -106,17 +122,12 @@ def run_lockstep(proc: Steppable) -> None:
         if not phase1(proc, k):
             raise TimeoutError(f"{proc.cfg.name}: step {k} barrier timed out; "
                                f"have {sorted(proc.poses.get(k, {}))}")
-        here = proc.poses.pop(k, {})
+        here = proc.take_poses(k)
         agent = here.get("agent") if proc.cfg.name != "agent" else None
         done_at = proc.node.done_at if agent is None else agent.done_at
         if stop_now(done_at, t, sc.linger):
             return
-        x, y = proc.node.pos
-        for pose in here.values():
-            proc.schedule(pose, x, y)
-        proc.release(float(k))
-        if port is not None:
-            port.tick_poses = {n: p.pos for n, p in here.items()}
+        proc.hear_step(k, here)
         if proc.is_base:  # publishes the chain for step k+1 (and, at k = 0, for step 0)
             proc.supervise(k, t, here)
             if port is not None and k + 1 < steps:
@@ -128,8 +139,7 @@ def run_lockstep(proc: Steppable) -> None:
                 return
             if not chain_done(proc, k):
                 raise TimeoutError(f"{proc.cfg.name}: no chain for step {k}")
-        if k in proc.chains:
-            proc.adopt(proc.chains.pop(k))
+        proc.apply_chain(k)
         proc.control(k, t, False)
         proc.log.maybe_flush(proc.wall.monotonic())
 
@@ -148,7 +158,7 @@ def _elect_for_next_step(proc: Steppable, k: int, t: float, deadline: float) -> 
     view = port.view_of(d)
     if k == 0:  # the first chain is also the one for step 0 (the start formed it)
         proc.publish_chain(0, t, view)
-        proc.adopt(proc.chains.pop(0))
+        proc.apply_chain(0)
     elif d.epoch != proc.chains[k].epoch:  # logged when it applies, like the supervisor's
         reason = f"elected ({port.how(d)})"
         proc.log.event(t + proc.cfg.scenario.T, "base", "chain_changed",
@@ -218,7 +228,7 @@ class RealtimeStepper:
             if t > proc.duration:
                 return False
             late -= missed * self.period
-        proc.t = t
+        proc.begin_step(t)
         proc.release(t)
         agent = proc.latest.get("agent")
         done_at = proc.node.done_at if proc.cfg.name == "agent" or agent is None else (
@@ -228,11 +238,7 @@ class RealtimeStepper:
         proc.send_pose(self.k, t)
         proc.election_tick(t)
         if proc.is_base:
-            others = {n: p for n, p in proc.latest.items() if n in proc.live}
-            proc.seen_all = proc.seen_all or all(
-                n in others for n in proc.names if n != proc.cfg.name)
-            if proc.seen_all:  # judge the bridge once every node has been heard of
-                proc.supervise(self.k, t, others)
+            proc.supervise_live(self.k, t)
         proc.control(self.k, t, late > self.period / 2)
         proc.log.maybe_flush(proc.wall.monotonic())
         self.k += 1

@@ -133,6 +133,11 @@ class ElectionPort:
     def how(d: Committed) -> str:
         return ("complete" if d.complete else "partial") + (", kept" if d.kept else "")
 
+    def at_step(self, positions: Mapping[str, Vec]) -> None:
+        """Lockstep: everyone's position at the step being run, by which this step's
+        election messages are judged [m]."""
+        self.tick_poses = dict(positions)
+
     def release(self, now: float) -> None:
         """Hand the protocol every election message the link model has delivered by now."""
         while self.pending and self.pending[0][0] <= now + 1e-9:

@@ -23,7 +23,7 @@ import queue
 import signal
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -315,6 +315,38 @@ class NodeProcess:
         return frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
 
     # -- the step methods the clocks drive -------------------------------------------------
+    def begin_step(self, t: float) -> None:
+        self.t = t
+
+    def take_poses(self, step: int) -> dict[str, Pose]:
+        """Lockstep: the poses of `step`, once its barrier is passed."""
+        return self.poses.pop(step, {})
+
+    def hear_step(self, step: int, poses: Mapping[str, Pose]) -> None:
+        """Lockstep: the poses of `step` through the link model, heard at that step; the
+        election judges its messages of the step on the same positions."""
+        x, y = self.node.pos
+        for pose in poses.values():
+            self.schedule(pose, x, y)
+        self.release(float(step))
+        if self.election is not None:
+            self.election.at_step({n: p.pos for n, p in poses.items()})
+
+    def apply_chain(self, step: int) -> None:
+        """Lockstep: follow the chain that applies from `step`, if one was published."""
+        msg = self.chains.pop(step, None)
+        if msg is not None:
+            self.adopt(msg)
+
+    def supervise_live(self, step: int, t: float) -> None:
+        """Real-time base: judge the bridge over the latest poses of the live nodes, once
+        every node has been heard of."""
+        others = {n: p for n, p in self.latest.items() if n in self.live}
+        self.seen_all = self.seen_all or all(
+            n in others for n in self.names if n != self.cfg.name)
+        if self.seen_all:
+            self.supervise(step, t, others)
+
     def send_pose(self, step: int, t: float) -> None:
         nd = self.node
         self.outbox.send(Pose(self.cfg.name, 0, t, step, nd.pos, nd.vel, nd.held, nd.done_at,
