@@ -85,7 +85,7 @@ class InMemorySwarm:
     def crash(self, name: str) -> None:
         """The node vanishes from the mesh, as a SIGKILLed process would."""
         self.killed.append(name)
-        self.procs[name].stopping = True
+        self.procs[name].stop()
         self.bus.crash(name)
 
     # -- lockstep ---------------------------------------------------------------------------
@@ -109,7 +109,7 @@ class InMemorySwarm:
         alive = [th.name for th in threads if th.is_alive()]
         if alive:
             for p in self.procs.values():
-                p.stopping = True
+                p.stop()
             raise TimeoutError(f"in-memory lockstep nodes did not finish: {alive}")
 
     # -- real time --------------------------------------------------------------------------

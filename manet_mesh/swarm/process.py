@@ -308,7 +308,11 @@ class NodeProcess:
 
     def _check_parent(self) -> None:
         if self.cfg.parent_pid is not None and os.getppid() != self.cfg.parent_pid:
-            self.stopping = True
+            self.stop()
+
+    def stop(self) -> None:
+        """End the run at the next point the loop looks (a signal handler may call this)."""
+        self.stopping = True
 
     def alive(self) -> frozenset[str]:
         """The roster members whose liveliness token is held, and this node."""
@@ -476,7 +480,7 @@ def main(cfg: NodeConfig) -> int:
         proc = NodeProcess(cfg, tr, log)
 
         def on_term(signum: int, frame: FrameType | None) -> None:
-            proc.stopping = True
+            proc.stop()
 
         signal.signal(signal.SIGTERM, on_term)
         signal.signal(signal.SIGINT, on_term)
