@@ -76,7 +76,8 @@ def test_the_command_line_wins_even_at_its_default_value() -> None:
 
 def test_node_argv_gives_a_node_the_launchers_options(tmp_path: Path) -> None:
     opts = resolve({"clock": "realtime", "speed": 3.0, "tc": 0.05, "jitter": 0.01,
-                    "jitter_kind": "normal", "loss": 0.1, "los": True, "duration": 12.5,
+                    "jitter_kind": "normal", "loss": 0.1, "los": True, "los_factor": 0.3,
+                    "duration": 12.5,
                     "seed": 4, "chain": "supervisor", "kill": ("antenna-1@3", "agent@9")})
     cfg = config_from_args("antenna", ["--name", "antenna-2", "--scenario", "two-walls",
                                        "--run-id", "r", "--run-dir", str(tmp_path),
@@ -85,6 +86,7 @@ def test_node_argv_gives_a_node_the_launchers_options(tmp_path: Path) -> None:
     assert {n: getattr(cfg.options, n) for n in node_scope} == {
         n: getattr(opts, n) for n in node_scope}
     assert cfg.scenario.seed == 4
+    assert cfg.options.link().los_factor == 0.3  # what the node's link model gets
     assert json.loads(json.dumps(to_json(opts)))["kill"] == ["antenna-1@3", "agent@9"]
 
 
@@ -127,7 +129,8 @@ def test_adding_an_option_is_one_declaration() -> None:
     names = [d.name for d in declared()]
     assert names == list(to_json(RunOptions()))
     assert set(names) >= {"clock", "speed", "tc", "jitter", "jitter_kind", "loss", "los",
-                          "duration", "seed", "chain", "kill", "pause", "progress"}
+                          "duration", "seed", "chain", "kill", "pause", "progress",
+                          "los_factor"}
 
 
 def _mistake_scenario(tmp_path: Path) -> Path:

@@ -72,7 +72,10 @@ class RunOptions:
         choices=("constant", "uniform", "normal")))
     loss: float = opt(0.0, Spec("per-message drop probability", unit="1", lo=0.0, hi=1.0,
                                 hi_open=True))
-    los: bool = opt(False, Spec("walls halve the radio range (line of sight)"))
+    los: bool = opt(False, Spec("walls cut the radio range to --los-factor x r_max (line of "
+                                "sight)"))
+    los_factor: float = opt(0.5, Spec("r_max multiplier when a wall cuts the line (with --los)",
+                                      unit="1", lo=0.0, hi=1.0))
     duration: float | None = opt(None, Spec("run length, instead of the scenario's",
                                             unit="sim s", lo=0.0, lo_open=True))
     seed: int | None = opt(None, Spec("initialisation seed, instead of the scenario's",
@@ -92,7 +95,7 @@ class RunOptions:
 
     def link(self) -> LinkParams:
         return LinkParams(tc=self.tc, jitter=self.jitter, jitter_kind=self.jitter_kind,
-                          loss=self.loss, los=self.los)
+                          loss=self.loss, los=self.los, los_factor=self.los_factor)
 
 
 class OptionError(ValueError):
