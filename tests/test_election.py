@@ -1008,3 +1008,95 @@ def test_the_base_records_the_highest_epoch_the_caller_persisted() -> None:
     assert base.durable == 6
     base.persisted(5, 0.0)  # a late confirmation of an older write
     assert base.durable == 6
+
+
+# -- survivors of the mutation run (docs/election.md, "Mutation testing") ---------------------
+
+
+def test_a_node_is_refused_without_its_range_or_as_a_base_of_another_name() -> None:
+    p = params(2)
+    with pytest.raises(ValueError, match=r"^'nobody' has no r_max in the election parameters$"):
+        ElectionNode("nobody", "antenna", params=p)
+    with pytest.raises(ValueError, match=r"^the base is 'base', not 'antenna-1'$"):
+        ElectionNode("antenna-1", "base", params=p)
+    assert ElectionNode("antenna-1", "antenna", params=p).seen == 0
+
+
+def test_every_due_resend_goes_whatever_the_order_of_the_pending_hops() -> None:
+    p, pos = params(2, resend=0.1, max_resends=15), line(2)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    path = ("antenna-1", "antenna-2")
+    a1.on_message(Probe("base", "antenna-1", 1, path, (18.0,), ()), 0.0)  # due 0.1
+    a1.on_message(_token(1), 0.05)  # due 0.15
+    assert [type(m) for m in _resent(a1, pos, 0.1)] == [Probe]  # the probe: due 0.2
+    assert [type(m) for m in _resent(a1, pos, 0.16)] == [Token]  # behind a hop not due
+
+
+def test_a_node_gossips_its_chain_under_its_own_name() -> None:
+    p, pos = params(2, resend=0.1, gossip_period=1.0), line(2)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    c = Committed(1, ("antenna-1", "antenna-2"), "antenna-2", True, links=(18.0, 18.0))
+    a1.on_message(c.to_message("base"), 0.0)
+    out = a1.on_tick(0.1, pos["antenna-1"], table(pos, "antenna-1", 0.1), frozenset(pos))
+    assert out.messages == [c.to_message("antenna-1")]
+    assert a1.next_due() == pytest.approx(1.1)
+
+
+def test_the_agent_watches_its_link_to_the_antenna_the_chain_gave_it() -> None:
+    p = params(2, stretch_margin=1.0)
+    ag = ElectionNode("agent", "agent", params=p)
+    c = Committed(1, ("antenna-1", "antenna-2"), "antenna-2", True, links=(18.0, 18.0))
+    ag.on_message(c.to_message("antenna-2"), 0.0)
+    assert ag.status(0.0) == "cut off" and ag.chained  # antenna-2 not heard yet
+    out = ag.on_tick(0.5, (R, 0.0), {"antenna-2": Heard((0.0, 0.0), 0.5)}, frozenset())
+    assert ag.status(0.5) == "chained"
+    assert [m for m in out.messages if isinstance(m, Stretched)] == [
+        Stretched("agent", "antenna-2", 1, "agent", "antenna-2", R, False, 1)]
+    base = ElectionNode("base", "base", params=p)  # the base has no chain predecessor
+    base.on_message(c.to_message("antenna-1"), 0.0)
+    out = base.on_tick(0.5, (0.0, 0.0), {}, frozenset())
+    assert not [m for m in out.messages if isinstance(m, Stretched)]
+    assert base.status(0.5) == "chained"
+
+
+def test_a_loss_and_a_join_at_once_are_both_named() -> None:
+    p = params(3, min_gap=0.2, period=1.0)
+    pos = line(3)
+    base, _ = _base_in_round(p, 0, frozenset(pos) - {"antenna-3"})
+    rep = Report("antenna-1", "base", 1, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0), (),
+                 True)
+    base.on_message(rep, 0.05)
+    alive = frozenset(pos) - {"antenna-2"}
+    base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), alive)
+    out = base.on_tick(0.2, pos["base"], table(pos, "base", 0.2), alive)
+    assert out.events == [("round_started", "epoch 2: lost antenna-2, joined antenna-3")]
+
+
+def test_the_start_up_wait_counts_from_the_bases_first_tick() -> None:
+    p = params(2, fresh=1.0)
+    base = ElectionNode("base", "base", params=p)
+    assert base.on_tick(5.0, (0.0, 0.0), {}, frozenset()).events == []
+    assert base.on_tick(5.99, (0.0, 0.0), {}, frozenset()).events == []
+    assert base.next_due() == pytest.approx(6.0)
+    assert base.on_tick(6.0, (0.0, 0.0), {}, frozenset()).events == [
+        ("round_started", "epoch 1: first round")]
+
+
+def test_ties_go_to_the_lower_index_not_the_lower_name() -> None:
+    ants = ("antenna-9", "antenna-10")  # index order differs from the names' order
+    p = ElectionParams(base="base", antennas=ants, agent="agent",
+                       r_max={m: R for m in ("base", *ants, "agent")})
+    rank = {a: i for i, a in enumerate(ants)}
+    view = kn.View(0.0, (0.0, 0.0), {"antenna-9": Heard((5.0, 0.0), 0.0),
+                                     "antenna-10": Heard((0.0, 5.0), 0.0)}, frozenset())
+    assert kn.pick_next(p, rank, "base", view, ants, (), 0.0, 0.0) == ("antenna-9", 5.0)
+    seen = (("antenna-10", 5.0, True), ("antenna-9", 5.0, True))
+    assert kn.choose_agent_link(seen, ants, None, rank) == "antenna-9"
+
+
+def test_an_unchained_report_does_not_hide_the_chained_ones_after_it() -> None:
+    rank = {f"antenna-{i}": i for i in range(1, 5)}
+    seen = (("antenna-4", 1.0, True), ("antenna-2", 3.0, True))
+    assert kn.choose_agent_link(seen, ("antenna-1", "antenna-2"), "antenna-1",
+                                rank) == "antenna-2"
