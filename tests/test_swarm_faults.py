@@ -62,8 +62,11 @@ def pids_of(out: Path) -> dict[str, int]:
 def launched(out: Path, *args: str) -> Iterator[subprocess.Popen[bytes]]:
     cmd = [sys.executable, "-m", "manet_mesh.cli", "launch", "two-walls", "--out", str(out),
            "--no-plots", *args]
+    # SIGINT as in a terminal's foreground job: a suite started in the background (CI, `&`)
+    # inherits SIGINT ignored, and Python then never raises KeyboardInterrupt for it
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         yield proc
     finally:
