@@ -36,6 +36,11 @@ from manet_mesh.supervisor import Supervisor
 R = 24.0
 
 
+def _notes(out: Output) -> list[tuple[str, str]]:
+    """The protocol's log notes as (kind, detail) pairs."""
+    return [e.pair() for e in out.events]
+
+
 def params(n: int, **kw: Any) -> ElectionParams:
     ants = tuple(f"antenna-{i}" for i in range(1, n + 1))
     p = ElectionParams(base="base", antennas=ants, agent="agent",
@@ -432,12 +437,12 @@ def test_the_base_rechecks_every_reported_link_against_the_rounds_margin(
     assert out.messages[0] == Ack("base", "antenna-1", persisted + 1, "report:walk")
     if far:
         assert out.decision is None and base.committed is None and base.round is None
-        assert out.events == [("round_aborted", f"epoch {persisted + 1}: walk report with a "
+        assert _notes(out) == [("round_aborted", f"epoch {persisted + 1}: walk report with a "
                                                 "link beyond range")]
     else:
         assert out.decision == Committed(persisted + 1, ("antenna-1", "antenna-2"),
                                          "antenna-2", True, links=(18.0, edge), margin=margin)
-        assert out.events == [("chain_committed", f"epoch {persisted + 1}: greedy chain of "
+        assert _notes(out) == [("chain_committed", f"epoch {persisted + 1}: greedy chain of "
                                                   "every antenna")]
 
 
@@ -447,7 +452,7 @@ def test_the_base_aborts_a_walk_that_chains_a_non_member() -> None:
                  True)
     out = base.on_message(rep, 0.05)
     assert out.decision is None and base.round is None
-    assert ("round_aborted", "epoch 1: walk report with a link beyond range") in out.events
+    assert ("round_aborted", "epoch 1: walk report with a link beyond range") in _notes(out)
 
 
 def _chained_antenna(stretch: float = 1.0) -> ElectionNode:
@@ -494,7 +499,7 @@ def test_the_base_judges_its_own_first_link_against_r_max_and_the_stretch_margin
 
     def started(t: float) -> list[tuple[str, str]]:
         out = base.on_tick(t, pos["base"], heard, frozenset(pos))
-        return [e for e in out.events if e[0] == "round_started"]
+        return [e for e in _notes(out) if e[0] == "round_started"]
 
     if reason == "broken":  # urgent: not within min_gap
         assert started(0.1) == []
@@ -571,11 +576,11 @@ def test_a_lost_member_aborts_the_round_at_once_and_the_next_one_leaves_it_out()
     pos = line(2)
     alive = frozenset(pos) - {"antenna-2"}
     out = base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), alive)
-    assert out.events == [("round_aborted", "epoch 1: member lost antenna-2")]
+    assert _notes(out) == [("round_aborted", "epoch 1: member lost antenna-2")]
     assert base.round is None and base._pending == {} and out.effects == []
     assert _resent_base(base, pos, alive, 0.1) == []  # the aborted round's Token is not resent
     out = base.on_tick(0.2, pos["base"], table(pos, "base", 0.2), alive)
-    assert out.events == [("round_started", "epoch 2: lost antenna-2")]
+    assert _notes(out) == [("round_started", "epoch 2: lost antenna-2")]
     assert out.effects == [PersistEpoch(2)] and base.round is not None
     assert base.round.members == ("antenna-1",) and base.round.urgent
 
@@ -592,12 +597,12 @@ def test_a_joining_antenna_does_not_abort_the_round_but_starts_the_next() -> Non
     base, _ = _base_in_round(p, 0, frozenset(pos) - {"antenna-2"})
     assert base.round is not None and base.round.members == ("antenna-1",)
     out = base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), frozenset(pos))
-    assert out.events == [] and base.round is not None and base.round.epoch == 1
+    assert _notes(out) == [] and base.round is not None and base.round.epoch == 1
     assert base._reason == "joined antenna-2"
     rep = Report("antenna-1", "base", 1, "walk", ("antenna-1",), (18.0,), (), True)
     assert base.on_message(rep, 0.1).decision is not None
     out = base.on_tick(0.2, pos["base"], table(pos, "base", 0.2), frozenset(pos))
-    assert out.events == [("round_started", "epoch 2: joined antenna-2")]
+    assert _notes(out) == [("round_started", "epoch 2: joined antenna-2")]
     r = base.round
     assert r is not None and r.members == ("antenna-1", "antenna-2")
 
@@ -608,7 +613,7 @@ def test_a_lost_antenna_outside_the_round_does_not_abort_it() -> None:
     base, _ = _base_in_round(p, 0, frozenset(pos) - {"antenna-2"})
     base.on_tick(0.05, pos["base"], table(pos, "base", 0.05), frozenset(pos))  # joins
     out = base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), frozenset(pos) - {"antenna-2"})
-    assert out.events == [] and base.round is not None and base.round.epoch == 1
+    assert _notes(out) == [] and base.round is not None and base.round.epoch == 1
 
 
 # -- small pieces the rest relies on ---------------------------------------------------------
@@ -738,7 +743,7 @@ def test_a_relayed_stretched_report_starts_a_round_at_the_base(
 
     def started(t: float) -> list[tuple[str, str]]:
         out = base.on_tick(t, pos["base"], table(pos, "base", t), frozenset(pos))
-        return [e for e in out.events if e[0] == "round_started"]
+        return [e for e in _notes(out) if e[0] == "round_started"]
 
     assert started(0.15) == [] and started(first - 0.01) == []
     if epoch == 1:
@@ -786,15 +791,15 @@ def test_the_probes_report_keeps_the_previous_chain_only_if_every_link_held(
     base = _base_probing()
     out = base.on_message(Report("antenna-1", "base", 2, "probe", route, links, agent, ok), 1.2)
     if want is None:  # a probe report of another path than the one sent
-        assert out.events == [("round_aborted", "epoch 2: probe report of another path")]
+        assert _notes(out) == [("round_aborted", "epoch 2: probe report of another path")]
         assert out.decision is None
     elif want == "kept previous":
-        assert out.events == [("chain_committed", "epoch 2: kept previous")]
+        assert _notes(out) == [("chain_committed", "epoch 2: kept previous")]
         assert out.decision == Committed(2, ("antenna-1", "antenna-2"),
                                          "antenna-1" if agent else "antenna-2", False,
                                          kept=True, links=links, margin=0.0)
     else:
-        assert out.events == [("chain_committed", f"epoch 2: {want}")]
+        assert _notes(out) == [("chain_committed", f"epoch 2: {want}")]
         assert out.decision == Committed(2, ("antenna-1",), None, False,
                                          unchained=("antenna-2",), links=(18.0,), margin=2.0)
         assert base.committed == out.decision
@@ -833,11 +838,14 @@ def test_an_unacknowledged_hop_is_abandoned_after_max_resends_and_logged() -> No
     a1 = ElectionNode("antenna-1", "antenna", params=p)
     a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
     a1.on_message(_token(1), 0.0)
-    events = []
+    abandoned = []
     for t in (0.1, 0.2, 0.3, 0.4):
-        events += a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t),
-                             frozenset(pos)).events
+        abandoned += a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t),
+                                frozenset(pos)).events
+    events = [e.pair() for e in abandoned]
     assert events == [("hop_abandoned", "epoch 1 token to antenna-2")]
+    (note,) = abandoned
+    assert note.fields() == {"epoch": 1, "hop": "token", "to": "antenna-2"}
     assert a1.next_due() == math.inf
 
 
@@ -849,9 +857,9 @@ def test_a_base_that_hears_no_antenna_commits_an_empty_partial_chain() -> None:
     base.on_tick(0.0, pos["base"], {}, frozenset(pos))  # start-up: waits for poses
     assert base.round is None
     out = base.on_tick(p.fresh, pos["base"], {}, frozenset(pos))
-    assert out.events == [("round_started", "epoch 1: first round")]
+    assert _notes(out) == [("round_started", "epoch 1: first round")]
     out = base.persisted(1, p.fresh)
-    assert out.events == [("chain_committed", "epoch 1: no previous chain: partial chain")]
+    assert _notes(out) == [("chain_committed", "epoch 1: no previous chain: partial chain")]
     assert out.decision == Committed(1, (), None, False, unchained=p.antennas)
 
 
@@ -861,9 +869,9 @@ def test_a_round_not_decided_in_time_is_abandoned_and_retried() -> None:
     base = ElectionNode("base", "base", params=p)
     base.on_tick(0.0, pos["base"], table(pos, "base", 0.0), frozenset(pos))  # never persisted
     out = base.on_tick(0.49, pos["base"], table(pos, "base", 0.49), frozenset(pos))
-    assert out.events == []
+    assert _notes(out) == []
     out = base.on_tick(0.5, pos["base"], table(pos, "base", 0.5), frozenset(pos))
-    assert out.events == [("round_aborted", "epoch 1: timeout in phase persist"),
+    assert _notes(out) == [("round_aborted", "epoch 1: timeout in phase persist"),
                           ("round_started", "epoch 2: retry after timeout")]
     assert out.effects == [PersistEpoch(2)]
 
@@ -871,7 +879,7 @@ def test_a_round_not_decided_in_time_is_abandoned_and_retried() -> None:
 def test_a_higher_epoch_heard_at_the_base_ends_its_round() -> None:
     base, _ = _base_in_round(params(2), 0)
     out = base.on_message(Ack("antenna-1", "base", 5, "token"), 0.05)
-    assert out.events == [("round_aborted", "epoch 1: epoch 5 seen")]
+    assert _notes(out) == [("round_aborted", "epoch 1: epoch 5 seen")]
     assert base.round is None and base.seen == 5 and base._pending == {}
 
 
@@ -884,7 +892,7 @@ def test_a_decision_equal_to_the_chain_in_force_spends_its_epoch_only() -> None:
     rep = Report("antenna-1", "base", 2, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0),
                  (), True)
     out = base.on_message(rep, 1.1)
-    assert out.events == [("round_unchanged", "epoch 2: greedy chain of every antenna")]
+    assert _notes(out) == [("round_unchanged", "epoch 2: greedy chain of every antenna")]
     assert out.decision is None and base.committed == first and base.round is None
     assert base.seen == 2 and base.next_due() == pytest.approx(2.0)  # the next period
 
@@ -899,7 +907,7 @@ def test_a_partial_walk_whose_previous_first_link_fails_commits_the_partial_chai
     base.on_tick(1.0, pos["base"], heard, frozenset(pos))
     out = base.persisted(2, 1.0)  # nobody heard fresh: the walk ends at once, no probe starts
     assert out.decision is not None and out.messages == [out.decision.to_message("base")]
-    assert out.events == [("chain_committed", "epoch 2: previous chain broken: partial chain")]
+    assert _notes(out) == [("chain_committed", "epoch 2: previous chain broken: partial chain")]
     assert out.decision == Committed(2, (), None, False, unchained=("antenna-1", "antenna-2"))
 
 
@@ -908,7 +916,7 @@ def test_an_urgent_round_probes_beside_the_walk_and_judges_the_probe_after_it() 
     base, pos = _base_with_chain(p)
     out = base.on_tick(0.3, pos["base"], {"antenna-1": Heard(pos["antenna-1"], 0.3)},
                        frozenset(pos) - {"antenna-2"})  # lost: urgent
-    assert out.events == [("round_started", "epoch 2: lost antenna-2")]
+    assert _notes(out) == [("round_started", "epoch 2: lost antenna-2")]
     alive = frozenset(pos) - {"antenna-2"}
     base.on_tick(0.31, pos["base"], table(pos, "base", 0.31), alive)
     sent = base.persisted(2, 0.31).messages
@@ -917,10 +925,10 @@ def test_an_urgent_round_probes_beside_the_walk_and_judges_the_probe_after_it() 
                           p.margin)]
     probe = Report("antenna-1", "base", 2, "probe", ("antenna-1",), (18.0,), (), True)
     out = base.on_message(probe, 0.35)
-    assert out.decision is None and out.events == []  # kept until the walk is back
+    assert out.decision is None and _notes(out) == []  # kept until the walk is back
     walk = Report("antenna-1", "base", 2, "walk", ("antenna-1",), (18.0,), (), True)
     out = base.on_message(walk, 0.4)
-    assert out.events == [("chain_committed", "epoch 2: greedy chain of every antenna")]
+    assert _notes(out) == [("chain_committed", "epoch 2: greedy chain of every antenna")]
     assert out.decision == Committed(2, ("antenna-1",), None, True, links=(18.0,))
 
 
@@ -1070,17 +1078,18 @@ def test_a_loss_and_a_join_at_once_are_both_named() -> None:
     alive = frozenset(pos) - {"antenna-2"}
     base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), alive)
     out = base.on_tick(0.2, pos["base"], table(pos, "base", 0.2), alive)
-    assert out.events == [("round_started", "epoch 2: lost antenna-2, joined antenna-3")]
+    assert _notes(out) == [("round_started", "epoch 2: lost antenna-2, joined antenna-3")]
 
 
 def test_the_start_up_wait_counts_from_the_bases_first_tick() -> None:
     p = params(2, fresh=1.0)
     base = ElectionNode("base", "base", params=p)
-    assert base.on_tick(5.0, (0.0, 0.0), {}, frozenset()).events == []
-    assert base.on_tick(5.99, (0.0, 0.0), {}, frozenset()).events == []
+    assert _notes(base.on_tick(5.0, (0.0, 0.0), {}, frozenset())) == []
+    assert _notes(base.on_tick(5.99, (0.0, 0.0), {}, frozenset())) == []
     assert base.next_due() == pytest.approx(6.0)
-    assert base.on_tick(6.0, (0.0, 0.0), {}, frozenset()).events == [
-        ("round_started", "epoch 1: first round")]
+    out = base.on_tick(6.0, (0.0, 0.0), {}, frozenset())
+    assert _notes(out) == [("round_started", "epoch 1: first round")]
+    assert out.events[0].fields() == {"epoch": 1, "reason": "first round"}
 
 
 def test_ties_go_to_the_lower_index_not_the_lower_name() -> None:

@@ -90,7 +90,7 @@ def test_lockstep_kill_drops_the_node_and_the_election_goes_on(two_walls: Scenar
     after = [c for c in chains if c["t"] >= 1.5 - 1e-9]
     assert after and all("antenna-4" not in c["order"] for c in after), after
     aborted = _events(tmp_path, "base", "round_aborted")
-    assert aborted and all("antenna-4" in e["detail"] for e in aborted)
+    assert aborted and all("antenna-4" in _fields(e)["reason"] for e in aborted)
     assert not _events(tmp_path, "base", "peer_bye")  # a killed node says no goodbye
 
 

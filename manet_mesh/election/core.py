@@ -31,6 +31,7 @@ from manet_mesh.election.messages import (
     ElectionParams,
     Heard,
     Message,
+    Note,
     Output,
     Probe,
     Report,
@@ -92,7 +93,8 @@ class NodeCore:
                 continue
             if p.tries >= self.params.max_resends:
                 del self._pending[key]
-                out.events.append(("hop_abandoned", f"epoch {p.msg.epoch} {key} to {p.msg.to}"))
+                out.events.append(Note("hop_abandoned", p.msg.epoch, hop=key,
+                                       to=None if p.msg.to is None else str(p.msg.to)))
                 continue
             p.tries += 1
             p.due = now + self.params.resend

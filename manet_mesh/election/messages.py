@@ -163,6 +163,39 @@ class Committed:
                                                           other.complete, other.unchained)
 
 
+@dataclass(frozen=True, slots=True)
+class Note:
+    """Something the protocol did, for the node's log: an event kind of manet_mesh.events
+    (round_started, round_aborted, round_unchanged, chain_committed, hop_abandoned) with its
+    structured fields, and the human text."""
+
+    kind: str
+    epoch: int
+    reason: str = ""  # why (rounds and commits)
+    hop: str | None = None  # hop_abandoned: the key of the message given up on
+    to: str | None = None  # hop_abandoned: the node it was for
+
+    @property
+    def detail(self) -> str:
+        if self.kind == "hop_abandoned":
+            return f"epoch {self.epoch} {self.hop} to {self.to}"
+        return f"epoch {self.epoch}: {self.reason}"
+
+    def fields(self) -> dict[str, str | int]:
+        out: dict[str, str | int] = {"epoch": self.epoch}
+        if self.reason:
+            out["reason"] = self.reason
+        if self.hop is not None:
+            out["hop"] = self.hop
+        if self.to is not None:
+            out["to"] = self.to
+        return out
+
+    def pair(self) -> tuple[str, str]:
+        """(kind, detail), as tests and logs of text read it."""
+        return self.kind, self.detail
+
+
 @dataclass(slots=True)
 class Output:
     """What one input produced, to be handled by the caller in this order."""
@@ -170,7 +203,7 @@ class Output:
     messages: list[Message] = field(default_factory=list)
     effects: list[PersistEpoch] = field(default_factory=list)
     decision: Committed | None = None  # a newly adopted chain (at most one per input)
-    events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail) for the log
+    events: list[Note] = field(default_factory=list)  # for the log
 
     def extend(self, other: Output) -> None:
         self.messages.extend(other.messages)

@@ -62,6 +62,7 @@ from manet_mesh.election.messages import (
     AgentSeen,
     Committed,
     ElectionParams,
+    Note,
     Output,
     PersistEpoch,
     Probe,
@@ -210,14 +211,14 @@ class ElectionNode(NodeCore):
                             urgent=self._reason is not None)
         self._last_start, self._reason, self._soft = now, None, None
         out.effects.append(PersistEpoch(epoch))
-        out.events.append(("round_started", f"epoch {epoch}: {reason}"))
+        out.events.append(Note("round_started", epoch, reason))
 
     def _next_epoch(self) -> int:
         return self.seen + 1
 
     def _abort(self, reason: str, out: Output) -> None:
         if self.round is not None:
-            out.events.append(("round_aborted", f"epoch {self.round.epoch}: {reason}"))
+            out.events.append(Note("round_aborted", self.round.epoch, reason))
             self.round = None
             self._pending.clear()
 
@@ -307,8 +308,8 @@ class ElectionNode(NodeCore):
         self.round = None
         self._pending.clear()
         if decision.same_chain(self.committed):
-            out.events.append(("round_unchanged", f"epoch {r.epoch}: {reason}"))
+            out.events.append(Note("round_unchanged", r.epoch, reason))
             return
         if self._newer_commit(r.epoch):
-            out.events.append(("chain_committed", f"epoch {r.epoch}: {reason}"))
+            out.events.append(Note("chain_committed", r.epoch, reason))
             self._adopt(decision, now, out)

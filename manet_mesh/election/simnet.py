@@ -278,7 +278,7 @@ class SimNet:
         self.checker.after(name, self.inc[name], node, out, lambda: self.positions(self.now))
         if out.decision is not None:
             self.decisions.append((self.now, name, out.decision))
-        self.log.extend((self.now, name, kind, detail) for kind, detail in out.events)
+        self.log.extend((self.now, name, e.kind, e.detail) for e in out.events)
         for eff in out.effects:
             if self.manual:
                 self.writes.append((name, self.inc[name], eff.epoch))

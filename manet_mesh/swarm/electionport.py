@@ -121,8 +121,8 @@ class ElectionPort:
                 self.follow(self.view_of(out.decision), self.how(out.decision))
             elif self.is_base:  # lockstep: it applies at the next step, via the step marker
                 self.elected = out.decision
-        for kind, detail in out.events:
-            self.log.event(now, self.name, kind, detail)
+        for note in out.events:
+            self.log.event(now, self.name, note.kind, note.detail, **note.fields())
 
     def view_of(self, d: Committed) -> ChainView:
         names = self.names
