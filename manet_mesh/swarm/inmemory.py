@@ -49,7 +49,7 @@ class InMemorySwarm:
     scenario: Scenario
     run_dir: Path
     options: Mapping[str, Any] = field(default_factory=dict)  # run options, as a layer
-    step_timeout: float = 20.0  # lockstep barrier, a test's safety net [wall s]
+    step_timeout: float = 5.0  # lockstep barrier: a deadlocked run fails this soon [wall s]
 
     def __post_init__(self) -> None:
         self.opts = resolve(self.options)
