@@ -171,3 +171,131 @@ def test_an_epoch_is_persisted_before_anything_of_it_is_sent(sc: Scenario,
     assert (tmp_path / "base.epoch").read_text() == "7"
     again, _ = make_port(sc, tmp_path, name="base")  # a restarted base reads it back
     assert again.node.durable == 7 and again.node.seen == 7
+
+
+# -- the protocol's timing, and the port's edges (from mutation survivors) -------------------
+def test_election_params_follow_the_documented_formulas(sc: Scenario) -> None:
+    """docs/election.md: margins and timers per clock, n antennas, hop = T_c + jitter."""
+    from manet_mesh.swarm.electionport import PUMP_WAIT, election_params
+
+    names = [n.name for n in sc.nodes]
+    n, T, v = sc.n_antennas, sc.T, max(nd.v_max for nd in sc.nodes)
+    for tc, jitter in ((0.0, 0.0), (0.05, 0.02), (0.4, 0.1)):
+        hop = tc + jitter
+        lock = election_params(names, sc, resolve({"clock": "lockstep", "tc": tc,
+                                                   "jitter": jitter}))
+        assert (lock.base, lock.agent, lock.antennas) == ("base", "agent", tuple(names[1:-1]))
+        assert lock.r_max == {nd.name: nd.r_max for nd in sc.nodes}
+        assert lock.margin == pytest.approx(2 * v * T)
+        assert (lock.fresh, lock.period, lock.min_gap) == (pytest.approx(3 * T), T, 0.0)
+        assert lock.resend == pytest.approx(max(T, 2.5 * hop))
+        assert lock.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop))
+        assert lock.gossip_period == 1.0
+        for speed in (1.0, 4.0):
+            rt = election_params(names, sc, resolve({"clock": "realtime", "tc": tc,
+                                                     "jitter": jitter, "speed": speed}))
+            assert rt.margin == pytest.approx(2 * v * (T + (3 * n + 1) * hop))
+            assert (rt.fresh, rt.period, rt.min_gap) == (pytest.approx(3 * T), 1.0, T)
+            assert rt.resend == pytest.approx(max(0.1, 2.5 * hop + 2 * PUMP_WAIT * speed))
+            assert rt.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop))
+
+
+def test_an_empty_epoch_file_reads_as_no_epoch(sc: Scenario, tmp_path: Path) -> None:
+    (tmp_path / "base.epoch").write_text("")
+    base, _ = make_port(sc, tmp_path, name="base")
+    assert base.node.durable == 0
+
+
+def test_notes_are_logged_with_text_and_fields(sc: Scenario, tmp_path: Path) -> None:
+    from manet_mesh.election.messages import Note
+
+    port, fakes = make_port(sc, tmp_path)
+    port.carry_out(Output(events=[Note("round_started", 3, "period")]), 1.5)
+    assert fakes.events == [(1.5, "round_started", "epoch 3: period")]
+
+
+def test_a_chain_without_an_agent_link_is_followed_too(sc: Scenario, tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    port.carry_out(Output(decision=Committed(2, ("antenna-1",), None, complete=False)), 1.0)
+    ((view, _),) = fakes.followed
+    assert view.agent_link is None and view.epoch == 2
+
+
+def test_lockstep_drops_an_out_of_range_message_and_still_delivers_the_next(
+        sc: Scenario, tmp_path: Path) -> None:
+    port, _ = make_port(sc, tmp_path, clock="lockstep")
+    got = record_deliveries(port)
+    port.on_inbound(ack("antenna-3", "antenna-2", 0, 0.3), "antenna-3", None, (0.0, 0.0))
+    port.on_inbound(ack("antenna-1", "antenna-2", 0, 0.3), "antenna-1", None, (0.0, 0.0))
+    port.at_step({"antenna-1": (10.0, 0.0), "antenna-3": (900.0, 0.0)})
+    port.tick(0.3, (0.0, 0.0), {}, frozenset({"antenna-2"}))
+    assert [s for s, _ in got] == ["antenna-1"]
+
+
+def test_lockstep_releases_a_late_message_of_a_ticked_step_at_once(sc: Scenario,
+                                                                   tmp_path: Path) -> None:
+    port, _ = make_port(sc, tmp_path, clock="lockstep")
+    got = record_deliveries(port)
+    port.at_step({"antenna-1": (10.0, 0.0)})
+    port.tick(0.3, (0.0, 0.0), {}, frozenset({"antenna-2"}))
+    port.on_inbound(ack("antenna-1", "antenna-2", 0, 0.3), "antenna-1", None, (0.0, 0.0))
+    assert [s for s, _ in got] == ["antenna-1"]  # its step was ticked: handed over now
+    port.on_inbound(ack("antenna-1", "antenna-2", 1, 0.6), "antenna-1", None, (0.0, 0.0))
+    assert len(got) == 1  # the next step's waits for that step's tick
+
+
+def test_a_stale_message_is_rejected_with_its_reason(sc: Scenario, tmp_path: Path) -> None:
+    port, fakes = make_port(sc, tmp_path)
+    port.on_inbound(ack("antenna-1", "antenna-2", 5, 1.0), "antenna-1", (0.0, 0.0), (1, 0))
+    port.on_inbound(ack("antenna-1", "antenna-2", 4, 1.1), "antenna-1", (0.0, 0.0), (1, 0))
+    ((reason, src),) = fakes.rejects
+    assert src == "antenna-1" and "seq" in reason
+
+
+def _spy_ticks(port: ElectionPort) -> list[tuple[float, Any, frozenset[str]]]:
+    ticks: list[tuple[float, Any, frozenset[str]]] = []
+
+    def on_tick(now: float, pos: Any, neighbours: Any, alive: frozenset[str]) -> Output:
+        ticks.append((now, pos, alive))
+        return Output()
+
+    port.node.on_tick = on_tick  # type: ignore[method-assign]
+    return ticks
+
+
+def test_between_steps_ticks_only_when_a_timer_is_due_or_liveliness_changed(
+        sc: Scenario, tmp_path: Path) -> None:
+    port, _ = make_port(sc, tmp_path)
+    ticks = _spy_ticks(port)
+    alive = frozenset({"antenna-2", "base"})
+    port.between(1.0, (0.0, 0.0), {}, alive)
+    assert ticks == []  # before the first control step: nothing to time yet
+    port.tick(1.0, (0.0, 0.0), {}, alive)
+    due = {"t": 2.0}
+    port.node.next_due = lambda: due["t"]  # type: ignore[method-assign]
+    port.between(1.5, (3.0, 4.0), {}, alive)
+    assert len(ticks) == 1  # not due, nothing changed
+    port.between(2.0, (3.0, 4.0), {}, alive)
+    assert ticks[-1] == (2.0, (3.0, 4.0), alive)  # due: ticked with its own position
+    due["t"] = 10.0
+    port.between(2.5, (3.0, 4.0), {}, alive | {"antenna-1"})
+    assert len(ticks) == 3 and ticks[-1][2] == alive | {"antenna-1"}
+
+
+def test_the_lockstep_base_gives_up_on_a_round_that_does_not_end(sc: Scenario,
+                                                                 tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    base, _ = make_port(sc, tmp_path, name="base", clock="lockstep")
+    with pytest.raises(TimeoutError, match="no chain elected at step 7"):
+        base.decide_for_next_step(7, 2.1, (0.0, 0.0), {}, lambda: frozenset({"base"}),
+                                  lambda done: None)
+    ticks = _spy_ticks(base)
+    base.node.round = SimpleNamespace(members=("antenna-1",))  # type: ignore[assignment]
+    pumped: list[bool] = []
+    with pytest.raises(TimeoutError, match="round of step 8 did not end"):
+        base.decide_for_next_step(8, 2.4, (5.0, 6.0), {}, lambda: frozenset({"base"}),
+                                  lambda done: pumped.append(done()))
+    # antenna-1 is not alive: each pass abandons and restarts, bounded by the roster size
+    assert len(ticks) == len(sc.nodes) + 1 and ticks[0][1] == (5.0, 6.0)
+    assert pumped and all(pumped)
