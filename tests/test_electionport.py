@@ -297,5 +297,5 @@ def test_the_lockstep_base_gives_up_on_a_round_that_does_not_end(sc: Scenario,
         base.decide_for_next_step(8, 2.4, (5.0, 6.0), {}, lambda: frozenset({"base"}),
                                   lambda done: pumped.append(done()))
     # antenna-1 is not alive: each pass abandons and restarts, bounded by the roster size
-    assert len(ticks) == len(sc.nodes) + 1 and ticks[0][1] == (5.0, 6.0)
+    assert len(ticks) == len(sc.nodes) + 1 and all(tk[1] == (5.0, 6.0) for tk in ticks)
     assert pumped and all(pumped)
