@@ -41,6 +41,7 @@ from manet_mesh.supervisor import Supervisor
 from manet_mesh.swarm.bus import Inbound, NodeTransport
 from manet_mesh.swarm.clocks import SystemWall, Wall, run_lockstep, run_realtime
 from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
+from manet_mesh.swarm.faults import parse_fault
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
@@ -70,11 +71,8 @@ class NodeConfig:
         outside would land wherever the launcher's view of the swarm happens to be)."""
         if self.options.clock != "lockstep":
             return None
-        from manet_mesh.swarm.faults import parse_fault
-
-        times = [f.at for f in map(lambda k: parse_fault("kill", k), self.options.kill)
-                 if f.node == self.name]
-        return min(times) if times else None
+        kills = (parse_fault("kill", k) for k in self.options.kill)
+        return min((f.at for f in kills if f.node == self.name), default=None)
 
 
 def _die_with_parent() -> None:
