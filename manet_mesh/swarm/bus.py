@@ -7,6 +7,8 @@ Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
   msg/<name>                 wire messages (msgpack, manet_mesh.wire) sent by node <name>
   elect/<name>               chain-election messages (manet_mesh.election.codec)
   alive/<name>/<incarnation> liveliness token of a running node process
+  vt/grant                   virtual time: the coordinator's grants (manet_mesh.swarm.grants)
+  vt/done/<name>             virtual time: node <name>'s reports to the coordinator
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Literal, Protocol
 class Inbound:
     """One item handed from the transport's receive side to the node loop."""
 
-    kind: Literal["msg", "elect", "alive", "gone"]
+    kind: Literal["msg", "elect", "alive", "gone", "grant", "done"]
     key: str
     payload: bytes  # empty for liveliness items
 
@@ -45,6 +47,12 @@ class Keys:
 
     def alive(self, name: str, incarnation: str) -> str:
         return f"{self.prefix}/alive/{name}/{incarnation}"
+
+    def grant(self) -> str:
+        return f"{self.prefix}/vt/grant"
+
+    def done(self, name: str) -> str:
+        return f"{self.prefix}/vt/done/{name}"
 
     def sender_of(self, key: str) -> str | None:
         """Node name from a msg or elect key, None when the key is not one of this run."""
@@ -74,5 +82,7 @@ class NodeTransport(Protocol):
     def publish(self, payload: bytes) -> None: ...
 
     def publish_election(self, payload: bytes) -> None: ...
+
+    def publish_done(self, payload: bytes) -> None: ...  # virtual time: to the coordinator
 
     def query_alive(self) -> None: ...

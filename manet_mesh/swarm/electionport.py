@@ -12,6 +12,7 @@ Timing differs by clock:
 - realtime: a message is handed over at t_send + delay, between control steps too (a round
   is 3n + 1 hops; one hop per control step would take seconds), and a commit is followed at
   once;
+- virtual: as real time, but at exact event keys (release_key, next_key; docs/virtual-time.md);
 - lockstep: messages of step k wait until this node has ticked step k and are judged by the
   link model on the positions of step k, so the outcome does not depend on which process ran
   first; the base keeps its decision (`elected`) for the step marker of the next step.
@@ -50,6 +51,8 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
     """The protocol's timing and margins for this run (both clocks)."""
     sc, lk = scenario, options.link()
     lockstep = options.clock == "lockstep"
+    # virtual time has no pump: a node handles a delivery at its exact sim time
+    pump = 0.0 if options.clock == "virtual" else 2.0 * PUMP_WAIT * options.speed  # [sim s]
     v_max = max(n.v_max for n in sc.nodes)  # [m/s]
     hop = lk.tc + lk.jitter  # [s]
     n = sc.n_antennas
@@ -69,7 +72,7 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
         # link delays and the two ends' pump waits (the floor spares a loaded CPU needless
         # resends)
         resend=(max(sc.T, 2.5 * hop) if lockstep
-                else max(0.1, 2.5 * hop + 2.0 * PUMP_WAIT * options.speed)),
+                else max(0.1, 2.5 * hop + pump)),
         round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop),
         gossip_period=1.0)
 
@@ -89,7 +92,8 @@ class ElectionPort:
         self.reject, self.order, self.follow = reject, order, follow
         self.is_base = kind == "base"
         self.filter = SeqFilter()
-        self.pending: list[tuple[float, int, Elect]] = []  # (release time, order, message)
+        # (release time [s], micro step (virtual time, else 0), order, message)
+        self.pending: list[tuple[float, int, int, Elect]] = []
         self.elected: Committed | None = None  # lockstep base: the decision of this step
         self.ticked_t = -math.inf  # sim time of the last tick [s]
         self.tick_pos: Vec = (math.nan, math.nan)  # own position then [m]
@@ -141,13 +145,24 @@ class ElectionPort:
     def release(self, now: float) -> None:
         """Hand the protocol every election message the link model has delivered by now."""
         while self.pending and self.pending[0][0] <= now + 1e-9:
-            _, _, e = heapq.heappop(self.pending)
+            _, _, _, e = heapq.heappop(self.pending)
             if self.lockstep:
                 sender = self.tick_poses.get(e.src)
                 if sender is None or self.link.deliver(
                         e.src, self.name, e.seq, sender, self.tick_pos) is None:
                     continue
             self.carry_out(self.node.on_message(e.msg, now), now)
+
+    def release_key(self, key: tuple[float, int]) -> None:
+        """Virtual time: hand over every message due at or before event key (t [s], micro),
+        in key order, at the key's time (late ones, after a pause, at that time too)."""
+        while self.pending and self.pending[0][:2] <= key:
+            _, _, _, e = heapq.heappop(self.pending)
+            self.carry_out(self.node.on_message(e.msg, key[0]), key[0])
+
+    def next_key(self) -> tuple[float, int]:
+        """Virtual time: the key of the next delivery, (inf, 0) when none is queued."""
+        return self.pending[0][:2] if self.pending else (math.inf, 0)
 
     def between(self, now: float, pos: Vec, known: Mapping[int, Heard],
                 alive: frozenset[str]) -> None:
@@ -181,9 +196,11 @@ class ElectionPort:
             self.release(now)
 
     def on_inbound(self, payload: bytes, key_src: str | None, sender_pos: Vec | None,
-                   own_pos: Vec) -> None:
+                   own_pos: Vec, sent_key: tuple[float, int] | None = None) -> None:
         """An election message from the transport: validate, then queue it on the link.
-        `sender_pos` is the sender's latest pose (real time judges the link on it)."""
+        `sender_pos` is the sender's latest pose (real time judges the link on it).
+        `sent_key` (virtual time): the event key of the window it was sent in; it is due at
+        t_send + delay, and after that key even when the delay is zero."""
         e = decode_election(payload, self.roster)
         if isinstance(e, Reject):
             self.reject(e.reason, e.src or key_src)
@@ -198,7 +215,7 @@ class ElectionPort:
             self.reject(stale.reason, e.src)
             return
         if self.lockstep:
-            heapq.heappush(self.pending, (e.t_send, self.order(), e))
+            heapq.heappush(self.pending, (e.t_send, 0, self.order(), e))
             if e.t_send <= self.ticked_t + 1e-9:  # this node has ticked that step
                 self.release(self.ticked_t)
             return
@@ -207,7 +224,10 @@ class ElectionPort:
         delay = self.link.deliver(e.src, self.name, e.seq, sender_pos, own_pos)
         if delay is None:
             return
-        heapq.heappush(self.pending, (e.t_send + delay, self.order(), e))
+        due = (e.t_send + delay, 0)
+        if sent_key is not None:
+            due = max(due, (sent_key[0], sent_key[1] + 1))
+        heapq.heappush(self.pending, (due[0], due[1], self.order(), e))
 
     def decide_for_next_step(self, k: int, t: float, pos: Vec, known: Mapping[int, Heard],
                              alive: Callable[[], frozenset[str]],

@@ -79,9 +79,10 @@ def validate(faults: Sequence[Fault], names: Collection[str], *, clock: str,
         if f.at > duration:
             raise ValueError(f"{f.spec()}: T = {f.at:g} s is after the run's end "
                              f"({duration:g} s)")
-        if f.kind == "pause" and clock != "realtime":
-            raise ValueError(f"{f.spec()}: --pause needs --clock realtime (in lockstep every "
-                             "node waits for the paused one, so sim time stops with it)")
+        if f.kind == "pause" and clock == "lockstep":
+            raise ValueError(f"{f.spec()}: --pause needs --clock realtime or virtual (in "
+                             "lockstep every node waits for the paused one, so sim time "
+                             "stops with it)")
         if f.kind == "kill":
             if f.node in killed:
                 raise ValueError(f"{f.spec()}: {f.node} is already killed at "

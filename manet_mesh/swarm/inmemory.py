@@ -5,6 +5,9 @@ outbox.py), without Zenoh, subprocesses or wall-clock waits, so that its behavio
 tested in a fraction of a second per case:
 - lockstep: every node runs its own lockstep loop in a thread; the barrier makes the outcome
   independent of thread scheduling, which is what the lockstep clock promises;
+- virtual: the discrete-event driver (`run_virtual`): one thread, the virtual clock's own
+  coordinator and node agendas (coordinator.py, virtual.py), exactly as a launched
+  `--clock virtual` run uses them, so the two produce identical logs;
 - realtime: one thread steps every node on a fake wall clock that jumps from one due event
   (a node's control step, an election delivery or timer) to the next, so a real-time run is
   deterministic here.  Inbound items are handled at those events, in node order.
@@ -24,9 +27,13 @@ from typing import Any
 from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.clocks import RealtimeStepper, SelfKillError
+from manet_mesh.swarm.coordinator import Coordinator
+from manet_mesh.swarm.faults import parse_fault
+from manet_mesh.swarm.grants import Grant
 from manet_mesh.swarm.memory import MemoryBus
 from manet_mesh.swarm.options import resolve
 from manet_mesh.swarm.process import NodeConfig, NodeProcess
+from manet_mesh.swarm.virtual import VirtualAgenda, canonical
 
 T0_WALL = 1_000_000.0  # fake wall time of sim t = 0 [s since epoch]
 
@@ -111,6 +118,51 @@ class InMemorySwarm:
             for p in self.procs.values():
                 p.stop()
             raise TimeoutError(f"in-memory lockstep nodes did not finish: {alive}")
+
+    # -- virtual time -----------------------------------------------------------------------
+    def run_virtual(self, max_windows: int = 10_000_000) -> int:
+        """The discrete-event run to its end; how many windows it took.  Per window: every
+        node's inbox is taken first (what was sent in the window before), then each node
+        runs the window, then the coordinator gets the reports, in node order."""
+        assert self.opts.clock == "virtual", "run_virtual needs clock = virtual"
+        faults = [parse_fault("kill", k) for k in self.opts.kill] + [
+            parse_fault("pause", p) for p in self.opts.pause]
+        coord = Coordinator(self.names, faults)
+        agendas = {n: VirtualAgenda(p) for n, p in self.procs.items()}
+        grant: Grant | None = None
+        for n, p in self.procs.items():
+            p.drain()  # the liveliness tokens
+            p.membership_frozen = True
+            grant = coord.on_done(agendas[n].ready()) or grant
+        windows = 0
+        while grant is not None and not grant.end:
+            windows += 1
+            if windows > max_windows:
+                raise TimeoutError(f"in-memory virtual run exceeded {max_windows} windows")
+            inboxes = {n: canonical(self.bus.keys, self._take(n)) for n in agendas}
+            reports = []
+            for n, ag in list(agendas.items()):
+                if ag.dying or ag.finished:  # I4: told in the window before; now it goes
+                    del agendas[n]
+                    if ag.dying:
+                        self.crash(n)
+                    continue
+                reports.append(ag.window(grant, inboxes[n]))
+            nxt: Grant | None = None
+            for d in reports:
+                nxt = coord.on_done(d) or nxt
+            grant = nxt
+        for p in self.procs.values():
+            if p.cfg.name not in self.killed:
+                p.finish()
+        return windows
+
+    def _take(self, name: str) -> list[Any]:
+        tr = self.bus.members.get(name)
+        items = []
+        while tr is not None and not tr.inbox.empty():
+            items.append(tr.inbox.get_nowait())
+        return items
 
     # -- real time --------------------------------------------------------------------------
     def realtime_events(self) -> Iterator[float]:

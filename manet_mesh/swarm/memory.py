@@ -25,6 +25,7 @@ class MemoryBus:
         self.members: dict[str, MemoryTransport] = {}
         self.lock = threading.Lock()  # members may publish from their own threads
         self.sent: list[Inbound] = []  # everything published, in order
+        self.dones: queue.Queue[Inbound] = queue.Queue()  # virtual time: to the coordinator
 
     def transport(self, name: str, incarnation: str | None = None) -> MemoryTransport:
         tr = MemoryTransport(self, name, incarnation or f"{name}-inc")
@@ -45,6 +46,14 @@ class MemoryBus:
                 return
             self.sent.append(item)
             targets = [t for n, t in self.members.items() if n != sender]
+        for t in targets:
+            t.inbox.put(item)
+
+    def publish_grant(self, payload: bytes) -> None:
+        """Virtual time: the coordinator's grant, to every member."""
+        item = Inbound("grant", self.keys.grant(), payload)
+        with self.lock:
+            targets = list(self.members.values())
         for t in targets:
             t.inbox.put(item)
 
@@ -71,6 +80,9 @@ class MemoryTransport:
 
     def publish_election(self, payload: bytes) -> None:
         self.bus.deliver(Inbound("elect", self.keys.elect(self.name), payload), self.name)
+
+    def publish_done(self, payload: bytes) -> None:
+        self.bus.dones.put(Inbound("done", self.keys.done(self.name), payload))
 
     def query_alive(self) -> None:
         with self.bus.lock:

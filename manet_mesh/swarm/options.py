@@ -25,7 +25,7 @@ from typing import Any, Literal
 from manet_mesh.network.link import LinkParams
 from manet_mesh.tomlfields import unknown_key_message
 
-Clock = Literal["lockstep", "realtime"]
+Clock = Literal["lockstep", "realtime", "virtual"]
 ChainOwner = Literal["election", "supervisor"]
 Progress = Literal["auto", "bar", "lines", "none"]
 Scope = Literal["launch", "node"]
@@ -60,7 +60,9 @@ class RunOptions:
     """Every option of a swarm run, with its declaration.  Build with `resolve`."""
 
     clock: Clock = opt("lockstep", Spec(
-        "lockstep: deterministic, faster than real time; realtime: every node steps on the "
+        "lockstep: deterministic, faster than real time, a message is heard at the step it "
+        "was sent in; virtual: deterministic, sim time advances by events and every message "
+        "costs its modelled delay (docs/virtual-time.md); realtime: every node steps on the "
         "wall clock", choices=CLOCKS))
     speed: float = opt(1.0, Spec("sim seconds per wall second", unit="1", lo=0.0,
                                  lo_open=True, clocks=("realtime",)))
@@ -87,7 +89,7 @@ class RunOptions:
         "SIGKILL node NAME at sim time T (repeatable)", unit="sim s", metavar="NAME@T"))
     pause: tuple[str, ...] = opt((), Spec(
         "SIGSTOP node NAME at sim time T, SIGCONT D sim seconds later (repeatable)",
-        unit="sim s", metavar="NAME@T+D", clocks=("realtime",), scope=("launch",)))
+        unit="sim s", metavar="NAME@T+D", clocks=("realtime", "virtual"), scope=("launch",)))
     progress: Progress = opt("auto", Spec(
         "live progress: a bar, one line every few seconds, or none; auto = bar on a "
         "terminal, lines otherwise", choices=("auto", "bar", "lines", "none"),

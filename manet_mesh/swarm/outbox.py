@@ -23,7 +23,8 @@ class TxLog(Protocol):
 class Outbox:
     def __init__(self, transport: NodeTransport, log: TxLog) -> None:
         self.tr, self.log = transport, log
-        self.seq = 0  # the number the next message gets [1]
+        self.seq = 0  # the number the next message gets; also how many were sent [1]
+        self.election_sent = 0  # of them on the election channel [1]
 
     def send(self, msg: Pose | ChainMsg | Bye) -> Pose | ChainMsg | Bye:
         """Number `msg` (its own seq is ignored), publish it; returns what was sent."""
@@ -39,3 +40,4 @@ class Outbox:
         self.tr.publish_election(data)
         self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
         self.seq += 1
+        self.election_sent += 1

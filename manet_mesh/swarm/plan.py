@@ -39,7 +39,7 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
     link = opts.link()
     warnings: list[str] = []
     slow = link.warn_if_tc_exceeds(sc.T)
-    if slow is not None:
+    if slow is not None and opts.clock != "virtual":  # virtual time models any delay
         warnings.append(slow)
     given = [k for layer in layers for k in layer]
     warnings += not_applying(opts, sorted(set(given)))

@@ -91,6 +91,11 @@ class NodeProcess:
         self.die = die or (lambda: os.kill(os.getpid(), signal.SIGKILL))
         self.opts = cfg.options
         self.lockstep = self.opts.clock == "lockstep"
+        self.virtual = self.opts.clock == "virtual"
+        self.vnow = 0.0  # virtual time: the key time of the window in progress [s]
+        self.membership_frozen = False  # virtual time: liveliness comes from the grants
+        self.incarnations: dict[str, str] = {}  # every incarnation seen, by name
+        self.finished = False
         sc = cfg.scenario
         self.names = [n.name for n in sc.nodes]
         self.roster = frozenset(self.names)
@@ -133,6 +138,8 @@ class NodeProcess:
         progress), so that such records are not rounded down to the last step."""
         if self.lockstep:
             return self.t
+        if self.virtual:
+            return self.vnow
         return max(self.t, self.wall_sim())
 
     def wall_sim(self) -> float:
@@ -151,11 +158,12 @@ class NodeProcess:
             self.log.event(self.node_t(), self.cfg.name, "malformed_message",
                            f"from {src or '?'}: {reason}", src=src or "?", reason=reason)
 
-    def handle(self, item: Inbound) -> None:
-        """One item from the transport: a message, an election message, or liveliness."""
+    def handle(self, item: Inbound, sent_key: tuple[float, int] | None = None) -> None:
+        """One item from the transport: a message, an election message, or liveliness.
+        `sent_key` (virtual time): the event key of the window the item was sent in."""
         if item.kind == "elect":
             if self.election is not None:
-                self._election_inbound(item)
+                self._election_inbound(item, sent_key)
             return
         if item.kind != "msg":
             self._membership(item)
@@ -193,7 +201,7 @@ class NodeProcess:
             else:
                 self.schedule(msg, float(self.node.pos[0]), float(self.node.pos[1]))
         elif isinstance(msg, ChainMsg):
-            if self.lockstep:
+            if self.lockstep or self.virtual:  # followed from the step it applies to
                 self.chains[msg.applies_step] = msg
             elif self.view is None or msg.epoch >= self.view.epoch:
                 self.adopt(msg)
@@ -202,11 +210,12 @@ class NodeProcess:
             self.log.event(self.node_t(), self.cfg.name, "peer_bye",
                            f"{msg.src} left: {msg.reason}", peer=msg.src, reason=msg.reason)
 
-    def _election_inbound(self, item: Inbound) -> None:
+    def _election_inbound(self, item: Inbound, sent_key: tuple[float, int] | None) -> None:
         assert self.election is not None
         sender = self.latest.get(self.tr.keys.sender_of(item.key) or "")
         self.election.on_inbound(item.payload, self.tr.keys.sender_of(item.key),
-                                 None if sender is None else sender.pos, self.node.pos)
+                                 None if sender is None else sender.pos, self.node.pos,
+                                 sent_key)
 
     def _membership(self, item: Inbound) -> None:
         """A liveliness token appeared or went away."""
@@ -214,14 +223,26 @@ class NodeProcess:
         if member is None:
             return
         name, inc = member
+        if self.membership_frozen:
+            return  # virtual time: the coordinator's grants say who lives, at which key
         if item.kind == "alive":
             self.live[name] = inc
+            self.incarnations[name] = inc
         elif self.live.get(name) == inc:
-            del self.live[name]
-            if name not in self.said_bye:  # a clean exit announced itself with Bye
-                self.log.event(self.node_t(), self.cfg.name, "peer_lost",
-                               f"{name} (incarnation {inc}) vanished from the mesh",
-                               peer=name, incarnation=inc)
+            self.lose(name)
+
+    def lose(self, name: str) -> None:
+        """`name` left the mesh (its token went); a clean exit announced itself with Bye."""
+        inc = self.live.pop(name, None)
+        if inc is not None and name not in self.said_bye:
+            self.log.event(self.node_t(), self.cfg.name, "peer_lost",
+                           f"{name} (incarnation {inc}) vanished from the mesh",
+                           peer=name, incarnation=inc)
+
+    def regain(self, name: str) -> None:
+        """Virtual time: `name` is back (its lease had expired while it was paused)."""
+        if name in self.incarnations:
+            self.live[name] = self.incarnations[name]
 
     def schedule(self, pose: Pose, x: float, y: float) -> None:
         """Link model on receipt: drop, or queue for release (sim time, or lockstep step)."""
@@ -387,7 +408,7 @@ class NodeProcess:
                        None if view.agent_link is None else self.names[view.agent_link])
         sent = self.outbox.send(msg)
         assert isinstance(sent, ChainMsg)
-        if self.lockstep:
+        if self.lockstep or self.virtual:
             self.chains[applies] = sent
         else:  # the base follows its own decision at once
             self.adopt(sent)
@@ -440,17 +461,23 @@ class NodeProcess:
         """Wait for the swarm, then step to the end of the run by the configured clock."""
         self.wait_for_members()
         late = self.wall.time() - self.cfg.t0_wall
-        if not self.lockstep and late > 0:
+        if not self.lockstep and not self.virtual and late > 0:
             self.log.event(0.0, self.cfg.name, "late_start",
                            f"every node alive {late:.1f} s after the agreed sim t = 0",
                            late_s=late)
         if self.lockstep:
             run_lockstep(self)
+        elif self.virtual:
+            from manet_mesh.swarm.virtual import run_virtual
+            run_virtual(self)
         else:
             run_realtime(self)
 
     def finish(self) -> None:
-        """Say goodbye and log the counters; on every way out of the run."""
+        """Say goodbye and log the counters; on every way out of the run (once)."""
+        if self.finished:
+            return
+        self.finished = True
         with contextlib.suppress(Exception):
             self.outbox.send(Bye(self.cfg.name, 0, self.node_t(), "end of run"))
         if self.rejects:

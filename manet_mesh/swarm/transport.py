@@ -57,6 +57,8 @@ class Transport:
                                         congestion_control=zenoh.CongestionControl.DROP)
         self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
         self._keep.append(s.declare_subscriber(f"{self.prefix}/elect/*", self._on_elect))
+        self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
+        self._done_pub = s.declare_publisher(self.keys.done(self.name))
         self._elect_pub = s.declare_publisher(self.keys.elect(self.name),
                                               congestion_control=zenoh.CongestionControl.DROP)
         self._keep.append(s.liveliness().declare_subscriber(
@@ -88,6 +90,9 @@ class Transport:
     def _on_elect(self, sample: Any) -> None:
         self._push(Inbound("elect", str(sample.key_expr), bytes(sample.payload.to_bytes())))
 
+    def _on_grant(self, sample: Any) -> None:
+        self._push(Inbound("grant", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+
     def _on_alive(self, sample: Any) -> None:
         gone = sample.kind == zenoh.SampleKind.DELETE
         self._push(Inbound("gone" if gone else "alive", str(sample.key_expr), b""))
@@ -113,3 +118,6 @@ class Transport:
 
     def publish_election(self, payload: bytes) -> None:
         self._elect_pub.put(payload)
+
+    def publish_done(self, payload: bytes) -> None:
+        self._done_pub.put(payload)

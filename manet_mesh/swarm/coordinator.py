@@ -1,0 +1,173 @@
+"""The virtual clock's coordinator, sans-IO: from the nodes' Done reports to the next Grant.
+
+Hosted by the launcher in a multi-process run and called directly by the single-process
+driver (des.py): the same object decides the same sequence of grants in both, which is half
+of why the two produce identical logs (docs/virtual-time.md).
+
+The run advances in windows.  A window is one event key K; the coordinator grants it when
+every member has reported the previous one, and K is the smallest key at which anything can
+happen: a member's own next event, a delivery a message sent in the last window can cause
+(each reporter bounds it), or a fault of the schedule.
+
+Invariants
+- I1 (nothing arrives late) A grant for K goes out only once every member has reported the
+  window before; its `expect` counts every message sent until then, and a node handles K only
+  after it has received that many from each sender.  A message sent in window K is delivered
+  at a key > K (a zero delay raises the micro step), so nothing due at K is still in flight.
+- I2 (nothing is skipped) K is the minimum of every member's reported `next`, of the keys
+  of scheduled faults and of paused members' resumption and lease expiry; a report's `next`
+  is never later than anything it can cause.  Grants are strictly increasing.
+- I3 (determinism) Grants depend only on the reports' contents and the schedule, never on
+  the order reports arrive in or on any clock.  Faults land at keys: a kill at (T, 0), before
+  anything else at T.
+- I4 (clean death) A killed or finished member stays awaited for the window in which it is
+  told (it reports `dying` / `finished`), so its last messages are counted and received
+  before its process goes; then it is dropped and named in the next grant (`lost`, `left`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from manet_mesh.swarm.faults import Fault
+from manet_mesh.swarm.grants import INF_KEY, Done, Grant, Key
+
+LEASE = 2.0  # a member frozen this long looks gone to the others, as Zenoh's lease [sim s]
+
+
+@dataclass
+class _Pause:
+    name: str
+    at: float  # [sim s]
+    until: float  # [sim s]
+    started: bool = False
+    lost: bool = False  # announced lost after LEASE
+
+
+class Coordinator:
+    def __init__(self, members: Sequence[str], faults: Sequence[Fault] = (),
+                 lease: float = LEASE) -> None:
+        self.members: dict[str, Key] = {}  # awaited members -> their reported next key
+        self.sent: dict[str, int] = {}  # per member, messages sent so far [1]
+        self.ready: set[str] = set()
+        self.roster = tuple(members)
+        self.lease = lease
+        self.window = -1  # the window whose reports are awaited (-1: ready reports)
+        self.key: Key = (-math.inf, 0)  # of the last grant
+        self.reported: set[str] = set()
+        self.kills = sorted((f.at, f.node) for f in faults if f.kind == "kill")
+        self.pauses = sorted((_Pause(f.node, f.at, f.at + (f.duration or 0.0))
+                              for f in faults if f.kind == "pause"), key=lambda p: p.at)
+        self.leaving: dict[str, str] = {}  # told to die / finished in this window -> list
+        self.dropped: list[str] = []  # died without a report (process exit) since last grant
+        self.grants = 0
+        self.ended = False
+        self.rejects = 0
+
+    # -- inputs -----------------------------------------------------------------------------
+    def on_done(self, d: Done) -> Grant | None:
+        """A node's report; the next grant when it was the last one awaited."""
+        if self.ended:
+            return None
+        if d.window == -1 and self.window == -1:
+            if d.name in self.roster:
+                self.ready.add(d.name)
+                self.members[d.name] = d.next
+                self.sent[d.name] = d.sent
+            return self._first() if self.ready == set(self.roster) else None
+        if d.window != self.window or d.name not in self.members or d.name in self.reported:
+            self.rejects += 1  # a stale or duplicated report: ignored
+            return None
+        self.reported.add(d.name)
+        self.members[d.name] = d.next
+        self.sent[d.name] = d.sent
+        if d.dying:
+            self.leaving[d.name] = "lost"
+        elif d.finished:
+            self.leaving[d.name] = "left"
+        return self._maybe_grant()
+
+    def on_exit(self, name: str) -> Grant | None:
+        """A member's process ended without reporting (it crashed, or was killed from
+        outside the schedule): it is no longer awaited and is announced lost."""
+        if self.ended or name not in self.members:
+            return None
+        del self.members[name]
+        self.reported.discard(name)
+        if name not in self.leaving:
+            self.dropped.append(name)
+        else:
+            self.leaving.pop(name)
+            self.dropped.append(name)
+        if self.window == -1:
+            self.ready.discard(name)
+            return None
+        return self._maybe_grant()
+
+    # -- decisions --------------------------------------------------------------------------
+    def _first(self) -> Grant:
+        self.window = 0
+        return self._grant()
+
+    def _maybe_grant(self) -> Grant | None:
+        if set(self.members) - self.reported:
+            return None
+        self.window += 1
+        return self._grant()
+
+    def _grant(self) -> Grant:
+        lost = [n for n, why in self.leaving.items() if why == "lost"] + self.dropped
+        left = [n for n, why in self.leaving.items() if why == "left"]
+        for n in self.leaving:
+            self.members.pop(n, None)
+        self.leaving, self.dropped = {}, []
+        self.reported = set()
+        key = self._next_key()
+        if key == INF_KEY or not self.members:
+            self.ended = True
+            return Grant(self.window, self.key if self.key[0] > -math.inf else (0.0, 0),
+                         dict(self.sent), tuple(lost), left=tuple(left), end=True)
+        self.key = key
+        t = key[0]
+        kill = []
+        while self.kills and self.kills[0][0] <= t + 1e-9:
+            _, name = self.kills.pop(0)
+            if name in self.members:
+                kill.append(name)
+        back, paused = [], []
+        for p in self.pauses:
+            if p.name not in self.members and not p.lost:
+                continue
+            if not p.started and p.at <= t + 1e-9:
+                p.started = True
+            if p.started and t < p.until - 1e-9:
+                paused.append(p.name)
+                if not p.lost and t >= p.at + self.lease - 1e-9:
+                    p.lost = True
+                    lost.append(p.name)
+            elif p.started and p.lost:
+                p.lost = False
+                back.append(p.name)
+        self.pauses = [p for p in self.pauses if not (p.started and t >= p.until - 1e-9)]
+        lost += kill  # dead from this key on, for the others
+        self.grants += 1
+        return Grant(self.window, key, dict(self.sent), tuple(lost), tuple(back),
+                     tuple(left), tuple(kill), tuple(paused))
+
+    def _next_key(self) -> Key:
+        paused = {p.name for p in self.pauses if p.started}
+        cands = [k for n, k in self.members.items() if n not in paused]
+        cands += [(at, 0) for at, n in self.kills if n in self.members]
+        for p in self.pauses:
+            if not p.started:
+                cands.append((p.at, 0))
+            else:
+                cands.append((p.until, 0))
+                if not p.lost:
+                    cands.append((p.at + self.lease, 0))
+        key = min(cands, default=INF_KEY)
+        if key <= self.key:  # I2: strictly increasing
+            key = (self.key[0], self.key[1] + 1)
+        return key

@@ -1,0 +1,279 @@
+"""The virtual clock, node side: what one node does in a window, and its loop over a transport.
+
+Sim time advances by events (docs/virtual-time.md).  A window is one event key K = (t, micro)
+granted by the coordinator (coordinator.py); in it a node
+1. handles what it received since the last window, in a canonical order (wire messages before
+   election messages, senders by name, each sender's in the order it sent them): the link
+   model judges each on the positions then, as in real time, and queues it for t_send + delay;
+2. applies the grant's membership changes (lost, back, left) at t, as liveliness would;
+3. runs its events due at K, in this order: election deliveries (release_key), its control
+   step's phases, and an election tick when a timer is due or liveliness changed;
+4. reports Done: how many messages it has sent, and the earliest key at which anything can
+   happen to it: its next step phase, its next queued delivery, its next timer, and, when it
+   sent election messages now, t + the smallest link delay (t with the micro step raised when
+   that delay is 0): a message sent now is due no earlier.
+A control step has three phases at t = kT: (t, 0) every node publishes its pose; (t, 1) the
+base judges the bridge and publishes the chain (supervisor) on the poses of step k, and runs
+its control step; (t, 2) the others run theirs on what the link model has delivered by t, with
+the chain that applies at step k.  With T_c = 0 this is the lockstep step, bit for bit.
+
+Nothing here reads a clock: the same code runs in one process (des.py) and in a node process
+over Zenoh (`run_virtual`), which is why the two give identical logs.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+from collections import defaultdict
+from collections.abc import Sequence
+from typing import Any
+
+import msgpack
+
+from manet_mesh.sim import stop_now
+from manet_mesh.swarm.bus import Inbound
+from manet_mesh.swarm.grants import Done, Grant, Key, decode_grant, encode_done
+
+SEND, BASE_ACT, ACT = 0, 1, 2  # micro steps of a control step's phases
+
+
+def peek_seq(payload: bytes) -> int | None:
+    """The sender's sequence number of a wire or election message, None for garbage (which
+    is handled at once and rejected there, with its reason)."""
+    try:
+        env = msgpack.unpackb(payload, raw=False)
+    except Exception:  # msgpack raises several types for garbage
+        return None
+    seq = env.get("seq") if isinstance(env, dict) else None
+    return seq if type(seq) is int and seq >= 0 else None
+
+
+def canonical(keys: Any, items: Sequence[Inbound]) -> list[Inbound]:
+    """Messages in the order a window handles them: senders by name, each sender's by its
+    seq (the order it sent them, across both channels), garbage last."""
+    def order(item: Inbound) -> tuple[int, str, int]:
+        seq = peek_seq(item.payload)
+        return (seq is None, keys.sender_of(item.key) or "", seq or 0)
+    return sorted((i for i in items if i.kind in ("msg", "elect")), key=order)
+
+
+def min_link_delay(link: Any) -> float:
+    """The smallest delay any message can have on this radio [s] (jitter is >= 0)."""
+    return float(min([link.params.tc] + [p.tc for p in link.overrides.values()]))
+
+
+class VirtualAgenda:
+    """One node's events in virtual time, over its NodeProcess (the step methods)."""
+
+    def __init__(self, proc: Any) -> None:
+        self.proc = proc
+        sc = proc.cfg.scenario
+        self.T = sc.T  # [s]
+        self.last_step = math.floor(proc.duration / sc.T + 1e-9)  # as lockstep counts [1]
+        self.k = 0  # the step in progress or next [1]
+        self.acting = False  # step k has published its pose; its control phase is next
+        self.act_micro = BASE_ACT if proc.is_base else ACT
+        self.lookahead = min_link_delay(proc.link)  # [s]
+        self.prev: Key = (0.0, 0)  # the window before this one
+        self.held: list[tuple[Key, Inbound]] = []  # received while paused, not yet handled
+        self.paused = False
+        self.finished = False
+        self.dying = False
+
+    # -- keys -------------------------------------------------------------------------------
+    def step_key(self) -> Key:
+        return (self.k * self.T, self.act_micro if self.acting else SEND)
+
+    def next_key(self, now: Key, sent_election: bool) -> Key:
+        if self.finished or self.dying:
+            return (math.inf, 0)
+        cands = [self.step_key()]
+        port = self.proc.election
+        if port is not None:
+            cands.append(port.next_key())
+            if port.ticked_t > -math.inf:
+                cands.append(max((port.node.next_due(), 0), (now[0], now[1] + 1)))
+        if sent_election:
+            cands.append((now[0] + self.lookahead, 0) if self.lookahead > 0
+                         else (now[0], now[1] + 1))
+        return min(cands)
+
+    def ready(self) -> Done:
+        """The report before the first window."""
+        return Done(-1, self.proc.cfg.name, self.proc.outbox.seq, self.step_key())
+
+    # -- one window -------------------------------------------------------------------------
+    def window(self, g: Grant, arrivals: Sequence[Inbound]) -> Done:
+        """Window g.key, with the messages sent in the window before, in `canonical` order."""
+        proc, name = self.proc, self.proc.cfg.name
+        key, t = g.key, g.key[0]
+        proc.vnow = t
+        proc.membership_frozen = True
+        tagged = [(self.prev, a) for a in arrivals if a.kind in ("msg", "elect")]
+        self.prev = key
+        elect_before = proc.outbox.election_sent
+        if self.finished or self.dying:
+            return self._done(g, key, False)
+        if name in g.kill:
+            spec = f"--kill {name}@{t:g}"
+            proc.log.event(t, name, "fault_injected",
+                           f"SIGKILL ({spec}), at the coordinator's key ({t:g}, {key[1]}): "
+                           "virtual-time kills land on an event key", fault=spec,
+                           signal="SIGKILL")
+            proc.log.flush()
+            self.dying = True
+            return self._done(g, key, False)
+        if name in g.paused:  # frozen: nothing is read, nothing runs
+            self.held += tagged
+            self.paused = True
+            return self._done(g, key, False)
+        items = self.held + tagged
+        self.held = []
+        for sent_key, item in items:
+            proc.handle(item, sent_key)
+        for n in g.lost:
+            proc.lose(n)
+        for n in g.back:
+            proc.regain(n)
+        for n in g.left:
+            proc.live.pop(n, None)
+        if self.paused:
+            self._resume(t)
+        port = proc.election
+        if port is not None:
+            port.release_key(key)
+        ticked = False
+        while not self.finished and self.step_key() <= key:
+            if not self.acting:
+                self._send()
+            else:
+                ticked = True
+                self._act()
+        if (port is not None and not ticked and not self.finished
+                and port.ticked_t > -math.inf
+                and (t + 1e-9 >= port.node.next_due() or proc.alive() != port.tick_alive)):
+            proc.election_tick(t)
+        proc.log.maybe_flush(proc.wall.monotonic())
+        return self._done(g, key, proc.outbox.election_sent > elect_before)
+
+    def _done(self, g: Grant, key: Key, sent_election: bool) -> Done:
+        p = self.proc
+        return Done(g.window, p.cfg.name, p.outbox.seq, self.next_key(key, sent_election),
+                    dying=self.dying, finished=self.finished)
+
+    def _finish(self) -> None:
+        self.proc.finish()
+        self.finished = True
+
+    def _send(self) -> None:
+        if self.k > self.last_step:
+            self._finish()
+            return
+        t = self.k * self.T
+        self.proc.begin_step(t)
+        self.proc.send_pose(self.k, t)
+        self.acting = True
+
+    def _act(self) -> None:
+        proc, k = self.proc, self.k
+        t = k * self.T
+        proc.release(t)
+        agent = proc.latest.get("agent")
+        done_at = proc.node.done_at if proc.cfg.name == "agent" or agent is None else (
+            agent.done_at)
+        if stop_now(done_at, t, proc.cfg.scenario.linger):
+            self._finish()
+            return
+        proc.election_tick(t)
+        if proc.is_base:
+            proc.supervise_live(k, t)
+        proc.apply_chain(k)
+        proc.control(k, t, False)
+        self.k += 1
+        self.acting = False
+        if self.k > self.last_step:
+            self._finish()
+
+    def _resume(self, t: float) -> None:
+        """After a pause: the steps that fell in it are logged held still, not replayed."""
+        self.paused = False
+        first = self.k
+        while self.k <= self.last_step and self.step_key() < (t, 0):
+            self.k += 1
+            self.acting = False
+        if self.k > first:
+            self.proc.hold_still(range(first, self.k), 0.0)
+        if self.k > self.last_step:
+            self._finish()
+
+
+# -- the node loop over a transport ---------------------------------------------------------
+def run_virtual(proc: Any) -> None:
+    """A node process in virtual time: report ready, then one window per grant, until the
+    end.  A window starts only when the grant is in and every message it counts has arrived
+    (Grant.expect), so what the node handles never depends on how fast the transport was."""
+    agenda = VirtualAgenda(proc)
+    proc.wait_for_members()
+    proc.membership_frozen = True
+    roster = frozenset(proc.names)
+    name = proc.cfg.name
+    proc.tr.publish_done(encode_done(agenda.ready()))
+    window = 0
+    # Per sender, by seq: a faster node's messages of the window being granted may arrive
+    # before this node starts it; a window takes exactly the seqs below Grant.expect.
+    waiting: dict[str, dict[int, Inbound]] = defaultdict(dict)
+    garbage: list[Inbound] = []
+    taken: dict[str, int] = defaultdict(int)  # per sender, seqs handled so far [1]
+    grant: Grant | None = None
+    timeout = proc.cfg.step_timeout  # [wall s]
+    deadline = proc.wall.monotonic() + timeout
+
+    def complete(g: Grant) -> bool:
+        return all(all(s in waiting[n] for s in range(taken[n], c))
+                   for n, c in g.expect.items() if n != name)
+
+    while not proc.stopping:
+        if grant is not None and complete(grant):
+            if agenda.dying:  # I4: everything it sent has been received: go, as SIGKILL
+                proc.die()
+                return
+            if agenda.finished or grant.end:
+                return
+            arrivals: list[Inbound] = []
+            for n in sorted(grant.expect):
+                got = waiting[n]
+                for s in range(taken[n], grant.expect[n]):
+                    if s in got:
+                        arrivals.append(got.pop(s))
+                taken[n] = max(taken[n], grant.expect[n])
+            done = agenda.window(grant, arrivals + garbage)
+            garbage = []
+            proc.tr.publish_done(encode_done(done))
+            window, grant = window + 1, None
+            deadline = proc.wall.monotonic() + timeout
+            continue
+        try:
+            item = proc.tr.inbox.get(timeout=0.5)
+        except queue.Empty:
+            if proc.wall.monotonic() > deadline:
+                missing = {n: [s for s in range(taken[n], c) if s not in waiting[n]]
+                           for n, c in (grant.expect if grant else {}).items() if n != name}
+                raise TimeoutError(
+                    f"{name}: virtual window {window} not complete after {timeout:g} s: "
+                    + (f"messages missing {missing}" if grant else "no grant"))
+            proc._check_parent()
+            continue
+        if item.kind in ("msg", "elect"):
+            sender = proc.tr.keys.sender_of(item.key)
+            seq = peek_seq(item.payload)
+            if sender is None or seq is None or seq < taken[sender] or seq in waiting[sender]:
+                garbage.append(item)  # rejected when handled, with its reason
+            else:
+                waiting[sender][seq] = item
+        elif item.kind == "grant":
+            g = decode_grant(item.payload, roster)
+            if isinstance(g, str):
+                proc.reject(g, "coordinator")
+            elif g.window == window:
+                grant = g
