@@ -3,7 +3,8 @@
 Deterministic clocks promise identical logs for identical inputs (docs/virtual-time.md):
 the same scenario, options and seed give the same states, chains, events, sends and
 receipts, whichever driver ran them and however loaded the machine was.  What a record
-*measures* of the machine is left out: `used.compute_us` (the controller's CPU time) and
+*measures* of the machine is left out: `used.compute_us` (the controller's CPU time), the
+`wall` stamps of tx and rx records and
 the MCAP publish times (wall clock).  `manet-mesh diff A B` prints the first differences.
 """
 
@@ -15,7 +16,7 @@ from typing import Any
 
 from manet_mesh.runlog.nodelog import NODES_DIR, read_node_log
 
-MEASURED = {"used": ("compute_us",)}  # fields that measure the host, per leaf
+MEASURED = {"used": ("compute_us",), "tx": ("wall",), "rx": ("wall",)}  # host measurements
 LEAVES = ("state", "chain", "tx", "rx", "used")
 
 

@@ -94,7 +94,7 @@ class Launcher:
         # Realtime: sim t = 0 a little after every process has had time to import and join
         # (imports alone take ~1.5 s of CPU per process on 2 cores).
         t0 = time.time() + (10.0 + 1.0 * len(self.sc.nodes) if self.opts.clock == "realtime"
-                            else 0.0)
+                            else 0.0)  # lockstep and virtual time do not read it
         self.t0_wall = t0
         with (self.out / "run.json").open("w") as fh:
             json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
@@ -191,6 +191,9 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
         # real time: the launcher signals at the wall time of T; lockstep kills are the
         # nodes' own (NodeConfig.kill_at; validate() refuses a lockstep pause)
         faults = FaultSchedule(plan.faults if opts.clock == "realtime" else ())
+        if opts.clock == "virtual":
+            _watch_virtual(la, plan)
+            return _status(la, status)
         with Monitor(la.run_id, la.hub, scenario, progress=opts.progress) as mon:
             while la.poll():
                 mon.update(timeout=0.02 if faults.pending else 0.5)  # [wall s]
@@ -211,8 +214,37 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
     finally:
         la.stop()
         signal.signal(signal.SIGTERM, previous)
+    return _status(la, status)
+
+
+def _status(la: Launcher, status: int) -> tuple[int, Launcher]:
     # A node killed by a signal is an injected fault the run survives (node_lost says so);
     # a node that exited with an error status is a failure of the run.
     if status == 0 and any((c.proc.returncode or 0) > 0 for c in la.children):
         status = 1
     return status, la
+
+
+def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
+    """Host the virtual clock's coordinator until every node has ended (faults land at the
+    coordinator's keys: nothing is signalled from here)."""
+    from manet_mesh.swarm.monitor import Monitor
+    from manet_mesh.swarm.vthost import CoordinatorHost
+
+    names = [n.name for n in la.sc.nodes]
+    with (CoordinatorHost(la.run_id, la.hub, names, plan.faults) as host,
+          Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress) as mon):
+        shown = time.monotonic()
+        try:
+            while la.poll():
+                host.pump(0.05)  # [wall s]
+                la.killed_at.update(host.killed_at)  # before poll reports the death
+                for c in la.children:
+                    if c.proc.returncode is not None:
+                        host.exited(c.name)
+                if time.monotonic() - shown > 0.5:
+                    mon.update(timeout=0.0)
+                    shown = time.monotonic()
+        finally:
+            host.end()
+        mon.finish()

@@ -36,6 +36,7 @@ from manet_mesh.swarm.bus import Inbound
 from manet_mesh.swarm.grants import Done, Grant, Key, decode_grant, encode_done
 
 SEND, BASE_ACT, ACT = 0, 1, 2  # micro steps of a control step's phases
+REPEAT = 1.0  # say ready again this often until the first grant [wall s]
 
 
 def peek_seq(payload: bytes) -> int | None:
@@ -218,7 +219,9 @@ def run_virtual(proc: Any) -> None:
     proc.membership_frozen = True
     roster = frozenset(proc.names)
     name = proc.cfg.name
-    proc.tr.publish_done(encode_done(agenda.ready()))
+    last = encode_done(agenda.ready())
+    proc.tr.publish_done(last)
+    said = proc.wall.monotonic()  # [wall s]
     window = 0
     # Per sender, by seq: a faster node's messages of the window being granted may arrive
     # before this node starts it; a window takes exactly the seqs below Grant.expect.
@@ -249,12 +252,16 @@ def run_virtual(proc: Any) -> None:
                 taken[n] = max(taken[n], grant.expect[n])
             done = agenda.window(grant, arrivals + garbage)
             garbage = []
-            proc.tr.publish_done(encode_done(done))
+            last = encode_done(done)
+            proc.tr.publish_done(last)
             window, grant = window + 1, None
             deadline = proc.wall.monotonic() + timeout
             continue
+        if window == 0 and grant is None and proc.wall.monotonic() - said > REPEAT:
+            proc.tr.publish_done(last)  # the coordinator may not have been listening yet
+            said = proc.wall.monotonic()
         try:
-            item = proc.tr.inbox.get(timeout=0.5)
+            item = proc.tr.inbox.get(timeout=0.5 if window else 0.1)
         except queue.Empty:
             if proc.wall.monotonic() > deadline:
                 missing = {n: [s for s in range(taken[n], c) if s not in waiting[n]]
@@ -277,3 +284,5 @@ def run_virtual(proc: Any) -> None:
                 proc.reject(g, "coordinator")
             elif g.window == window:
                 grant = g
+            elif g.window == window - 1:  # repeated: the coordinator misses a report
+                proc.tr.publish_done(last)
