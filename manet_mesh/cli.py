@@ -26,14 +26,76 @@ EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM
 
 def _sim(args: argparse.Namespace) -> int:
     from manet_mesh.runner import default_out_dir, run_and_log
+    from manet_mesh.swarm.options import given
 
+    opts = given(args)
+    if opts.get("clock") is not None or args.config:
+        return _sim_virtual(args)
+    extra = sorted(set(opts) - {"seed", "progress"})
+    if extra:
+        flags = ", ".join("--" + n.replace("_", "-") for n in extra)
+        raise OptionError(f"{flags}: the centralized sim has no radio, clock or faults; "
+                          "add --clock virtual to run the swarm's node runtime in this "
+                          "process")
     sc = load_scenario(args.scenario)
-    if args.seed is not None:
-        sc = sc.with_seed(args.seed)
+    if opts.get("seed") is not None:
+        sc = sc.with_seed(opts["seed"])
     out = Path(args.out) if args.out else default_out_dir(sc)
     art = run_and_log(sc, out, plots=not args.no_plots, progress=True)
     _print_summary(art.summary, out, not args.no_plots)
     return _verdict(out)
+
+
+def _sim_virtual(args: argparse.Namespace) -> int:
+    """`sim --clock virtual`: every node runtime in this process, on the discrete-event
+    driver (no Zenoh): the same logs as `launch --clock virtual`, faster."""
+    from dataclasses import fields
+
+    from manet_mesh.runlog.merge import merge_run
+    from manet_mesh.runner import default_out_dir, post_process
+    from manet_mesh.swarm.config import load_launch_config
+    from manet_mesh.swarm.inmemory import InMemorySwarm
+    from manet_mesh.swarm.options import given, to_json
+    from manet_mesh.swarm.plan import plan_launch
+
+    config = load_launch_config(args.config) if args.config else {}
+    plan = plan_launch(load_scenario(args.scenario), config, given(args))
+    if plan.options.clock != "virtual":
+        raise OptionError(f"--clock {plan.options.clock}: sim runs in one process, on the "
+                          "virtual clock only (use launch for lockstep or realtime)")
+    for w in plan.warnings:
+        print(f"manet-mesh sim: warning: {w}", file=sys.stderr)
+    out = Path(args.out) if args.out else default_out_dir(plan.scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "run.json").open("w") as fh:
+        json.dump({"run_id": "mem", "driver": "in-process discrete-event",
+                   "scenario": plan.scenario.name, "scenario_source": plan.scenario.source,
+                   "seed": plan.scenario.seed, "options": to_json(plan.options)}, fh, indent=2)
+    layer = {f.name: getattr(plan.options, f.name) for f in fields(plan.options)}
+    with InMemorySwarm(plan.scenario, out, layer) as swarm:
+        swarm.run_virtual()
+    merge_run(out)
+    summary = post_process(out, plots=not args.no_plots)
+    _print_summary(summary, out, not args.no_plots)
+    return _verdict(out)
+
+
+def _diff(args: argparse.Namespace) -> int:
+    from manet_mesh.analysis.sameness import differences
+
+    for d in (args.a, args.b):
+        if not (Path(d) / "nodes").is_dir():
+            print(f"manet-mesh diff: bad input: {d}: no nodes/ directory (a launch or "
+                  "`sim --clock virtual` run)", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    diffs = differences(args.a, args.b, limit=args.limit)
+    if not diffs:
+        print(f"identical: every node's states, chains, events, sends and receipts "
+              f"({args.a} and {args.b})")
+        return EXIT_OK
+    for line in diffs:
+        print(line[:400])
+    return EXIT_GUARANTEE_FAILED
 
 
 def _verdict(out: Path) -> int:
@@ -149,9 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Mobile repeater antennas keeping an agent connected to a base station.")
     sub = parser.add_subparsers(dest="command", required=True)
     scen_help = f"built-in name ({', '.join(builtin_names())}) or path to a TOML file"
-    p = sub.add_parser("sim", help="centralized reference simulation of one scenario")
+    p = sub.add_parser("sim", help="centralized reference simulation of one scenario; with "
+                                   "--clock virtual, the swarm's node runtime in one process")
     p.add_argument("scenario", help=scen_help)
-    p.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
+    p.add_argument("--config", help="with --clock virtual: a launch config (deploy/ name or "
+                                    "TOML path)")
+    add_flags(p, "launch")
     p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_sim)
@@ -170,6 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     p.add_argument("--out", help="output directory for sweep.json")
     p.set_defaults(func=_sweep)
+    p = sub.add_parser("diff", help="compare the node logs of two runs record by record "
+                                    "(identical for identical inputs on a deterministic clock)")
+    p.add_argument("a", help="run directory")
+    p.add_argument("b", help="run directory")
+    p.add_argument("--limit", type=int, default=10, help="differences shown (default 10)")
+    p.set_defaults(func=_diff)
     p = sub.add_parser("check", help="re-derive the guarantees from a run log alone")
     p.add_argument("run_dir", help="run directory or run.mcap")
     p.set_defaults(func=_check)

@@ -248,3 +248,6 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
         finally:
             host.end()
         mon.finish()
+        line = host.speed_line()
+        if line is not None:
+            print(f"launch: {line}", file=sys.stderr)

@@ -490,7 +490,24 @@ class NodeProcess:
 
 
 def main(cfg: NodeConfig) -> int:
-    """Run one node to the end of the run; 0 on a clean end, 1 on a timeout."""
+    """Run one node to the end of the run; 0 on a clean end, 1 on a timeout.
+
+    With MANET_MESH_PROFILE=DIR in the environment, the node runs under cProfile and
+    writes DIR/<name>.prof (a development aid: `python -m pstats DIR/antenna-3.prof`)."""
+    prof_dir = os.environ.get("MANET_MESH_PROFILE")
+    if prof_dir:
+        import cProfile
+
+        with cProfile.Profile() as prof:
+            try:
+                return _main(cfg)
+            finally:
+                Path(prof_dir).mkdir(parents=True, exist_ok=True)
+                prof.dump_stats(str(Path(prof_dir) / f"{cfg.name}.prof"))
+    return _main(cfg)
+
+
+def _main(cfg: NodeConfig) -> int:
     from manet_mesh.swarm.transport import Transport
 
     _die_with_parent()
@@ -500,7 +517,7 @@ def main(cfg: NodeConfig) -> int:
     with (NodeLogWriter(node_dir / f"{cfg.name}.mcap", name=cfg.name, run_id=cfg.run_id,
                         incarnation=incarnation, clock=cfg.options.clock) as log,
           Transport(cfg.run_id, cfg.name, incarnation, listen=cfg.listen,
-                    connect=cfg.connect) as tr):
+                    connect=cfg.connect, express=cfg.options.clock == "virtual") as tr):
         log.scenario(cfg.scenario.to_record())
         proc = NodeProcess(cfg, tr, log)
 

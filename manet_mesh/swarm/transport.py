@@ -38,7 +38,10 @@ class Transport:
     """A node's Zenoh session: publish own messages, receive everyone's through a queue."""
 
     def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str,
-                 connect: list[str], lease_ms: int = 2000, member: bool = True) -> None:
+                 connect: list[str], lease_ms: int = 2000, member: bool = True,
+                 express: bool = False) -> None:
+        """`express`: send each message at once, unbatched (virtual time, where every
+        window waits for the slowest message: latency is all that counts)."""
         self.keys = Keys(run_id)
         self.prefix = self.keys.prefix
         self.name = name
@@ -49,18 +52,21 @@ class Transport:
         self._session: Any = None
         self._keep: list[Any] = []
         self._member = member  # declare a liveliness token (observers such as the launcher don't)
+        self._express = express
 
     def __enter__(self) -> Transport:
         self._session = zenoh.open(self._conf)
         s = self._session
         self._pub = s.declare_publisher(self.keys.msg(self.name),
-                                        congestion_control=zenoh.CongestionControl.DROP)
+                                        congestion_control=zenoh.CongestionControl.DROP,
+                                        express=self._express)
         self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
         self._keep.append(s.declare_subscriber(f"{self.prefix}/elect/*", self._on_elect))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
-        self._done_pub = s.declare_publisher(self.keys.done(self.name))
+        self._done_pub = s.declare_publisher(self.keys.done(self.name), express=True)
         self._elect_pub = s.declare_publisher(self.keys.elect(self.name),
-                                              congestion_control=zenoh.CongestionControl.DROP)
+                                              congestion_control=zenoh.CongestionControl.DROP,
+                                              express=self._express)
         self._keep.append(s.liveliness().declare_subscriber(
             f"{self.prefix}/alive/**", self._on_alive, history=True))
         if self._member:

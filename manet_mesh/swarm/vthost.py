@@ -43,6 +43,8 @@ class CoordinatorHost:
         self.killed_at: dict[str, float] = {}  # name -> sim time of its kill [s]
         self.rejects = 0  # malformed reports [1]
         self.gone: set[str] = set()
+        self.first_wall: float | None = None  # [wall monotonic s]
+        self.end_wall: float | None = None
         self._session: Any = None
         self._keep: list[Any] = []
 
@@ -50,7 +52,7 @@ class CoordinatorHost:
         self._session = zenoh.open(zenoh_config("tcp/127.0.0.1:0", [self.hub]))
         self._keep.append(self._session.declare_subscriber(
             f"{self.keys.prefix}/vt/done/*", self._on_done))
-        self._pub = self._session.declare_publisher(self.keys.grant())
+        self._pub = self._session.declare_publisher(self.keys.grant(), express=True)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -109,6 +111,19 @@ class CoordinatorHost:
             self.killed_at[n] = g.key[0]
         self._pub.put(encode_grant(g))
         self.last, self.last_sent = g, time.monotonic()
+        if self.first_wall is None:
+            self.first_wall = self.last_sent
+        if g.end:
+            self.end_wall = self.last_sent
+
+    def speed_line(self) -> str | None:
+        """How fast sim time went, from the first grant to the end [sim s per wall s]."""
+        if self.first_wall is None or self.end_wall is None or self.last is None:
+            return None
+        wall = max(self.end_wall - self.first_wall, 1e-9)
+        t = self.sim_time
+        return (f"virtual clock: {self.coord.window} windows, {t:.1f} s of sim time in "
+                f"{wall:.1f} s wall ({t / wall:.1f}x real time)")
 
     def end(self) -> None:
         """Release every node still waiting (Ctrl-C, or a node lost for good)."""
