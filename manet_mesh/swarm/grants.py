@@ -144,9 +144,9 @@ def decode_grant(buf: bytes, roster: frozenset[str]) -> Grant | str:
         if isinstance(v, str):
             return v
     assert isinstance(window, int) and isinstance(key, tuple) and isinstance(end, bool)
-    return Grant(window, key, dict(expect), *(lists[n] for n in  # type: ignore[arg-type]
-                                              ("lost", "back", "left", "kill", "paused")),
-                 end=end)
+    names = {n: v for n, v in lists.items() if isinstance(v, tuple)}
+    return Grant(window, key, dict(expect), lost=names["lost"], back=names["back"],
+                 left=names["left"], kill=names["kill"], paused=names["paused"], end=end)
 
 
 def decode_done(buf: bytes, roster: frozenset[str]) -> Done | str:

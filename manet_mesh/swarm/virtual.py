@@ -266,7 +266,7 @@ def run_virtual(proc: Any) -> None:
             if proc.wall.monotonic() > deadline:
                 missing = {n: [s for s in range(taken[n], c) if s not in waiting[n]]
                            for n, c in (grant.expect if grant else {}).items() if n != name}
-                raise TimeoutError(
+                raise TimeoutError(  # noqa: B904 (the timeout is the error, not the Empty)
                     f"{name}: virtual window {window} not complete after {timeout:g} s: "
                     + (f"messages missing {missing}" if grant else "no grant"))
             proc._check_parent()
