@@ -99,7 +99,7 @@ def test_help_shows_defaults_units_and_the_clocks_an_option_applies_to() -> None
     text = p.format_help()
     for d in declared():
         assert d.flag in text, d.name
-    assert "--clock {lockstep,realtime}" in text
+    assert "--clock {lockstep,realtime,virtual}" in text
 
 
 @pytest.mark.parametrize(("flags", "needle"), [

@@ -132,6 +132,21 @@ def encode_election(msg: Message, seq: int, t_send: float) -> bytes:
     return buf
 
 
+def peek_src_seq(buf: bytes) -> tuple[str, int] | None:
+    """The envelope's (src, seq) without validating the body, None when they are not there:
+    lets a receiver ask the link model first and decode only what its radio carried."""
+    if len(buf) > MAX_MESSAGE_BYTES:
+        return None
+    try:
+        env = msgpack.unpackb(buf, raw=False, max_bin_len=0, max_ext_len=0)
+    except Exception:  # garbage: the full decode names what is wrong
+        return None
+    if type(env) is not dict:
+        return None
+    src, seq = env.get("src"), env.get("seq")
+    return (src, seq) if type(src) is str and type(seq) is int and seq >= 0 else None
+
+
 def decode_election(buf: bytes, roster: Collection[str]) -> Elect | Reject:
     """Bytes received on an election key -> Elect, or a Reject naming what was wrong."""
     if len(buf) > MAX_MESSAGE_BYTES:

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import shortest_path
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -52,6 +50,9 @@ def communication_matrix(g: BoolArray, hops: int | None = None) -> NDArray[np.in
 def reachability(g: BoolArray) -> BoolArray:
     """R[i, j] when a message from i reaches j over any number of hops (i != j)."""
     gi = np.asarray(g, dtype=bool)
+    from scipy.sparse import csr_matrix  # here: 0.4 s of import a node process may not need
+    from scipy.sparse.csgraph import shortest_path
+
     hops = shortest_path(csr_matrix(gi.astype(np.float64)), method="D", unweighted=True)
     r = np.isfinite(hops)
     np.fill_diagonal(r, False)
@@ -60,6 +61,9 @@ def reachability(g: BoolArray) -> BoolArray:
 
 def hop_counts(g: BoolArray, source: int) -> FloatArray:
     """Fewest hops from `source` to every node (inf where unreachable)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
     out = shortest_path(
         csr_matrix(np.asarray(g, dtype=np.float64)), method="D", unweighted=True, indices=source
     )

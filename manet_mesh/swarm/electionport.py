@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Literal
 
 from manet_mesh.control.policy import Heard
-from manet_mesh.election.codec import Elect, decode_election
+from manet_mesh.election.codec import Elect, decode_election, peek_src_seq
 from manet_mesh.election.messages import Committed, ElectionParams, Output
 from manet_mesh.election.messages import Heard as ElectionHeard
 from manet_mesh.election.protocol import ElectionNode
@@ -200,7 +200,19 @@ class ElectionPort:
         """An election message from the transport: validate, then queue it on the link.
         `sender_pos` is the sender's latest pose (real time judges the link on it).
         `sent_key` (virtual time): the event key of the window it was sent in; it is due at
-        t_send + delay, and after that key even when the delay is zero."""
+        t_send + delay, and after that key even when the delay is zero.
+        Real and virtual time ask the link model first: what the radio did not carry was
+        never heard, so it is not decoded (most of a chain is out of any one node's range)."""
+        delay: float | None = None
+        if not self.lockstep:
+            head = peek_src_seq(payload)
+            if head is not None and head[0] == key_src and head[0] in self.roster \
+                    and head[0] != self.name:
+                if sender_pos is None:  # no pose yet: the sender cannot be placed
+                    return
+                delay = self.link.deliver(head[0], self.name, head[1], sender_pos, own_pos)
+                if delay is None:
+                    return
         e = decode_election(payload, self.roster)
         if isinstance(e, Reject):
             self.reject(e.reason, e.src or key_src)
@@ -221,7 +233,8 @@ class ElectionPort:
             return
         if sender_pos is None:  # no pose yet: we cannot place the sender, the radio drops it
             return
-        delay = self.link.deliver(e.src, self.name, e.seq, sender_pos, own_pos)
+        if delay is None:
+            delay = self.link.deliver(e.src, self.name, e.seq, sender_pos, own_pos)
         if delay is None:
             return
         due = (e.t_send + delay, 0)

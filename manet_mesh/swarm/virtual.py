@@ -51,12 +51,13 @@ def peek_seq(payload: bytes) -> int | None:
 
 
 def canonical(keys: Any, items: Sequence[Inbound]) -> list[Inbound]:
-    """Messages in the order a window handles them: senders by name, each sender's by its
-    seq (the order it sent them, across both channels), garbage last."""
-    def order(item: Inbound) -> tuple[int, str, int]:
-        seq = peek_seq(item.payload)
-        return (seq is None, keys.sender_of(item.key) or "", seq or 0)
-    return sorted((i for i in items if i.kind in ("msg", "elect")), key=order)
+    """Messages in the order a window handles them: senders by name, each sender's in the
+    order it sent them (the in-memory bus keeps it, across both channels; `run_virtual`
+    restores it by seq), messages on keys of no sender last."""
+    def order(item: Inbound) -> tuple[bool, str]:
+        sender = keys.sender_of(item.key)
+        return (sender is None, sender or "")
+    return sorted((i for i in items if i.kind in ("msg", "elect")), key=order)  # stable
 
 
 def min_link_delay(link: Any) -> float:
