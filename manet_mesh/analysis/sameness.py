@@ -20,9 +20,11 @@ MEASURED = {"used": ("compute_us",), "tx": ("wall",), "rx": ("wall",)}  # host m
 LEAVES = ("state", "chain", "tx", "rx", "used")
 
 
-def node_records(run_dir: Path | str, leaves: Iterable[str] = LEAVES
-                 ) -> dict[str, dict[str, list[Any]]]:
-    """name -> leaf -> records (and "events"), host measurements removed."""
+def node_records(run_dir: Path | str, leaves: Iterable[str] = LEAVES,
+                 skip_events: Iterable[str] = ()) -> dict[str, dict[str, list[Any]]]:
+    """name -> leaf -> records (and "events", but those of kinds `skip_events`), host
+    measurements removed."""
+    skip = set(skip_events)
     out: dict[str, dict[str, list[Any]]] = {}
     wanted = tuple(leaves)
     for path in sorted((Path(run_dir) / NODES_DIR).glob("*.mcap")):
@@ -31,15 +33,15 @@ def node_records(run_dir: Path | str, leaves: Iterable[str] = LEAVES
         for leaf in wanted:
             drop = MEASURED.get(leaf, ())
             recs[leaf] = [{k: v for k, v in r.items() if k not in drop} for r in log.leaf(leaf)]
-        recs["events"] = list(log.events)
+        recs["events"] = [e for e in log.events if e["kind"] not in skip]
         out.setdefault(log.name, {}).update(recs)
     return out
 
 
 def differences(a: Path | str, b: Path | str, leaves: Iterable[str] = LEAVES,
-                limit: int = 10) -> list[str]:
+                limit: int = 10, skip_events: Iterable[str] = ()) -> list[str]:
     """The first `limit` differences between the node logs of runs a and b ([] if none)."""
-    ra, rb = node_records(a, leaves), node_records(b, leaves)
+    ra, rb = node_records(a, leaves, skip_events), node_records(b, leaves, skip_events)
     out: list[str] = []
     for name in sorted(set(ra) | set(rb)):
         if name not in ra or name not in rb:

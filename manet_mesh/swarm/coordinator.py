@@ -132,7 +132,7 @@ class Coordinator:
         self.key = key
         t = key[0]
         kill = []
-        while self.kills and self.kills[0][0] <= t + 1e-9:
+        while self.kills and self.kills[0][0] <= t:  # exact: (at, 0) is a candidate key
             _, name = self.kills.pop(0)
             if name in self.members:
                 kill.append(name)
@@ -140,17 +140,17 @@ class Coordinator:
         for p in self.pauses:
             if p.name not in self.members and not p.lost:
                 continue
-            if not p.started and p.at <= t + 1e-9:
+            if not p.started and p.at <= t:
                 p.started = True
-            if p.started and t < p.until - 1e-9:
+            if p.started and t < p.until:
                 paused.append(p.name)
-                if not p.lost and t >= p.at + self.lease - 1e-9:
+                if not p.lost and t >= p.at + self.lease:
                     p.lost = True
                     lost.append(p.name)
             elif p.started and p.lost:
                 p.lost = False
                 back.append(p.name)
-        self.pauses = [p for p in self.pauses if not (p.started and t >= p.until - 1e-9)]
+        self.pauses = [p for p in self.pauses if not (p.started and t >= p.until)]
         lost += kill  # dead from this key on, for the others
         self.grants += 1
         return Grant(self.window, key, dict(self.sent), tuple(lost), tuple(back),

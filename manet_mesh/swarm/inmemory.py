@@ -38,6 +38,10 @@ from manet_mesh.swarm.virtual import VirtualAgenda, canonical
 T0_WALL = 1_000_000.0  # fake wall time of sim t = 0 [s since epoch]
 
 
+def _raise_self_kill() -> None:
+    raise SelfKillError("killed at the coordinator's key")
+
+
 @dataclass
 class FakeWall:
     """A wall clock that moves only when told to."""
@@ -156,6 +160,60 @@ class InMemorySwarm:
             if p.cfg.name not in self.killed:
                 p.finish()
         return windows
+
+    def run_virtual_threads(self) -> int:
+        """The multi-process protocol without Zenoh: every node runs the node loop of a
+        launched node (`run_virtual`) in a thread of its own, and this thread hosts the
+        coordinator over the bus, as the launcher does over Zenoh.  Whatever the threads'
+        scheduling, the logs must equal `run_virtual`'s (a test).  Grants published."""
+        from manet_mesh.swarm.grants import decode_done, encode_grant
+        from manet_mesh.swarm.virtual import run_virtual
+
+        assert self.opts.clock == "virtual", "run_virtual_threads needs clock = virtual"
+        faults = [parse_fault("kill", k) for k in self.opts.kill] + [
+            parse_fault("pause", p) for p in self.opts.pause]
+        coord = Coordinator(self.names, faults)
+
+        def one(proc: NodeProcess) -> None:
+            try:
+                run_virtual(proc)
+            except SelfKillError:
+                return
+            except BaseException as exc:  # reported to the test, never swallowed
+                self.errors[proc.cfg.name] = exc
+            proc.finish()
+
+        for p in self.procs.values():
+            p.die = lambda p=p: (self.crash(p.cfg.name), _raise_self_kill())  # type: ignore
+        threads = [threading.Thread(target=one, args=(p,), name=n, daemon=True)
+                   for n, p in self.procs.items()]
+        for th in threads:
+            th.start()
+        roster = frozenset(self.names)
+        grants = 0
+        try:
+            while not coord.ended:
+                if self.errors:
+                    raise RuntimeError(f"virtual node failed: {self.errors}")
+                try:
+                    item = self.bus.dones.get(timeout=self.step_timeout)
+                except Exception:
+                    raise TimeoutError("in-memory virtual run: no report in time") from None
+                d = decode_done(item.payload, roster)
+                assert not isinstance(d, str), d
+                g = coord.on_done(d)
+                if g is not None:
+                    grants += 1
+                    self.bus.publish_grant(encode_grant(g))
+        finally:
+            for th in threads:
+                th.join(timeout=self.step_timeout)
+        alive = [th.name for th in threads if th.is_alive()]
+        if alive:
+            for p in self.procs.values():
+                p.stop()
+            raise TimeoutError(f"in-memory virtual nodes did not finish: {alive}")
+        return grants
 
     def _take(self, name: str) -> list[Any]:
         tr = self.bus.members.get(name)
