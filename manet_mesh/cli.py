@@ -74,7 +74,7 @@ def _sim_virtual(args: argparse.Namespace) -> int:
     layer = {f.name: getattr(plan.options, f.name) for f in fields(plan.options)}
     with InMemorySwarm(plan.scenario, out, layer) as swarm:
         swarm.run_virtual()
-    merge_run(out)
+    merge_run(out, extra_events=swarm.lost_events())
     summary = post_process(out, plots=not args.no_plots)
     _print_summary(summary, out, not args.no_plots)
     return _verdict(out)

@@ -13,6 +13,7 @@ Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
 
 from __future__ import annotations
 
+import hashlib
 import queue
 from dataclasses import dataclass
 from typing import Literal, Protocol
@@ -25,6 +26,12 @@ class Inbound:
     kind: Literal["msg", "elect", "alive", "gone", "grant", "done"]
     key: str
     payload: bytes  # empty for liveliness items
+
+
+def stable_incarnation(name: str, restart: int = 0) -> str:
+    """A node's incarnation id where runs must be reproducible (virtual time, the in-memory
+    bus): 12 hex digits like a launched node's random one, so messages have the same size."""
+    return hashlib.blake2b(f"{name}#{restart}".encode(), digest_size=6).hexdigest()
 
 
 def run_prefix(run_id: str) -> str:

@@ -72,6 +72,7 @@ class InMemorySwarm:
         self.procs: dict[str, NodeProcess] = {}
         self.errors: dict[str, BaseException] = {}
         self.killed: list[str] = []
+        self.killed_at: dict[str, float] = {}  # virtual time: sim time of the kill [s]
         self._logs = contextlib.ExitStack()
         (self.run_dir / "nodes").mkdir(parents=True, exist_ok=True)
 
@@ -149,6 +150,7 @@ class InMemorySwarm:
                 if ag.dying or ag.finished:  # I4: told in the window before; now it goes
                     del agendas[n]
                     if ag.dying:
+                        self.killed_at[n] = ag.prev_t
                         self.crash(n)
                     continue
                 reports.append(ag.window(grant, inboxes[n]))
@@ -214,6 +216,12 @@ class InMemorySwarm:
                 p.stop()
             raise TimeoutError(f"in-memory virtual nodes did not finish: {alive}")
         return grants
+
+    def lost_events(self) -> list[dict[str, Any]]:
+        """What a launcher records of the nodes it saw die (merge_run's extra_events)."""
+        return [{"t": self.killed_at.get(n), "node": n, "kind": "node_lost",
+                 "detail": "exit status -9 (killed in this process)",
+                 "fields": {"exit_status": -9}} for n in self.killed]
 
     def _take(self, name: str) -> list[Any]:
         tr = self.bus.members.get(name)

@@ -11,11 +11,10 @@ tested in well under a second per case.
 
 from __future__ import annotations
 
-import hashlib
 import queue
 import threading
 
-from manet_mesh.swarm.bus import Inbound, Keys
+from manet_mesh.swarm.bus import Inbound, Keys, stable_incarnation
 
 
 class MemoryBus:
@@ -29,10 +28,7 @@ class MemoryBus:
         self.dones: queue.Queue[Inbound] = queue.Queue()  # virtual time: to the coordinator
 
     def transport(self, name: str, incarnation: str | None = None) -> MemoryTransport:
-        # 12 hex digits, as a launched node's (uuid4().hex[:12]), so that messages have the
-        # same size in both (tx records compare equal); deterministic, unlike those
-        tr = MemoryTransport(self, name, incarnation or hashlib.blake2b(
-            name.encode(), digest_size=6).hexdigest())
+        tr = MemoryTransport(self, name, incarnation or stable_incarnation(name))
         with self.lock:
             existing = list(self.members.values())
             self.members[name] = tr

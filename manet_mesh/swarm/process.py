@@ -38,7 +38,7 @@ from manet_mesh.node import ChainView, Node
 from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
-from manet_mesh.swarm.bus import Inbound, NodeTransport
+from manet_mesh.swarm.bus import Inbound, NodeTransport, stable_incarnation
 from manet_mesh.swarm.clocks import SystemWall, Wall, run_lockstep, run_realtime
 from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
 from manet_mesh.swarm.faults import parse_fault
@@ -511,7 +511,9 @@ def _main(cfg: NodeConfig) -> int:
     from manet_mesh.swarm.transport import Transport
 
     _die_with_parent()
-    incarnation = uuid.uuid4().hex[:12]
+    # virtual time: reproducible, as everything else of the run (peer_lost names it)
+    incarnation = (stable_incarnation(cfg.name) if cfg.options.clock == "virtual"
+                   else uuid.uuid4().hex[:12])
     node_dir = cfg.run_dir / "nodes"
     node_dir.mkdir(parents=True, exist_ok=True)
     with (NodeLogWriter(node_dir / f"{cfg.name}.mcap", name=cfg.name, run_id=cfg.run_id,

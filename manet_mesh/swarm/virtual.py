@@ -78,6 +78,7 @@ class VirtualAgenda:
         self.act_micro = BASE_ACT if proc.is_base else ACT
         self.lookahead = min_link_delay(proc.link)  # [s]
         self.prev: Key = (0.0, 0)  # the window before this one
+        self.prev_t = 0.0  # its time [s]
         self.held: list[tuple[Key, Inbound]] = []  # received while paused, not yet handled
         self.paused = False
         self.finished = False
@@ -114,6 +115,7 @@ class VirtualAgenda:
         proc.membership_frozen = True
         tagged = [(self.prev, a) for a in arrivals if a.kind in ("msg", "elect")]
         self.prev = key
+        self.prev_t = t
         elect_before = proc.outbox.election_sent
         if self.finished or self.dying:
             return self._done(g, key, False)
