@@ -117,6 +117,24 @@ def test_one_process_and_the_node_loops_on_threads_give_identical_logs(
     assert differences(tmp_path / "des", tmp_path / "threads", limit=5) == []
 
 
+@pytest.mark.parametrize("opts", [
+    {"chain": "election", "tc": 0.1, "loss": 0.05, "duration": 25.0, "kill": ("antenna-4@12",)},
+    {"chain": "election", "tc": 0.4, "jitter": 0.2, "duration": 20.0,
+     "pause": ("antenna-2@8+5",)},
+])
+def test_the_windows_do_not_change_the_run(two_walls: Scenario, tmp_path: Path,
+                                           opts: dict[str, Any]) -> None:
+    """Windows as wide as the smallest delay allows, or one event key each: the same run
+    (the lookahead is an optimisation, never a change of semantics)."""
+    runs = {}
+    for la in (None, 0.0):
+        out = tmp_path / f"la-{la}"
+        with InMemorySwarm(two_walls, out, {"clock": "virtual", **opts}, lookahead=la) as sw:
+            runs[la] = sw.run_virtual()
+    assert runs[None] < runs[0.0] / 1.5  # and wider windows are fewer
+    assert differences(tmp_path / "la-None", tmp_path / "la-0.0", limit=5) == []
+
+
 def test_a_run_is_identical_when_repeated(two_walls: Scenario, tmp_path: Path) -> None:
     opts = {"chain": "election", "tc": 0.3, "jitter": 0.1, "jitter_kind": "normal",
             "loss": 0.1, "duration": 20.0, "seed": 7}

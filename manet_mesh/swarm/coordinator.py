@@ -4,16 +4,24 @@ Hosted by the launcher in a multi-process run and called directly by the single-
 driver (des.py): the same object decides the same sequence of grants in both, which is half
 of why the two produce identical logs (docs/virtual-time.md).
 
-The run advances in windows.  A window is one event key K; the coordinator grants it when
-every member has reported the previous one, and K is the smallest key at which anything can
-happen: a member's own next event, a delivery a message sent in the last window can cause
-(each reporter bounds it), or a fault of the schedule.
+The run advances in windows.  A window starts at an event key K; the coordinator grants it
+when every member has reported the previous one, and K is the smallest key at which anything
+can happen: a member's own next event, a delivery a message sent in the last window can
+cause (each reporter bounds it), or a fault of the schedule.  It ends before `until`:
+K.t + L, where L (the lookahead) is the smallest delay any radio message can have (with
+L = 0: K alone); and before the next barrier key: (kT, 1), where the base reads the poses of
+step k with no delay (the control plane), (kT, 2), where the others read the chain and the
+agent's pose of step k and move (so that every message is handled between the same two
+moves of its receiver whatever the windows), and every key of the fault schedule.
+Windows are an optimisation: the run is the same with any lookahead (a test).
 
 Invariants
 - I1 (nothing arrives late) A grant for K goes out only once every member has reported the
   window before; its `expect` counts every message sent until then, and a node handles K only
-  after it has received that many from each sender.  A message sent in window K is delivered
-  at a key > K (a zero delay raises the micro step), so nothing due at K is still in flight.
+  after it has received that many from each sender.  A radio message sent at key S >= K is
+  due at >= S.t + L >= until (a zero delay raises the micro step: after S, and with L = 0
+  the window is S alone); a zero-delay control-plane message is read only at a barrier,
+  which starts a window.  So nothing due in [K, until) is still in flight.
 - I2 (nothing is skipped) K is the minimum of every member's reported `next`, of the keys
   of scheduled faults and of paused members' resumption and lease expiry; a report's `next`
   is never later than anything it can cause.  Grants are strictly increasing.
@@ -48,7 +56,10 @@ class _Pause:
 
 class Coordinator:
     def __init__(self, members: Sequence[str], faults: Sequence[Fault] = (),
-                 lease: float = LEASE) -> None:
+                 lease: float = LEASE, *, lookahead: float = 0.0, step: float = 0.0) -> None:
+        """`lookahead`: the smallest delay of a radio message [s] (0: single-key windows);
+        `step`: the control period T [s], for the barrier keys (kT, 1)."""
+        self.lookahead, self.step = lookahead, step
         self.members: dict[str, Key] = {}  # awaited members -> their reported next key
         self.sent: dict[str, int] = {}  # per member, messages sent so far [1]
         self.ready: set[str] = set()
@@ -154,7 +165,22 @@ class Coordinator:
         lost += kill  # dead from this key on, for the others
         self.grants += 1
         return Grant(self.window, key, dict(self.sent), tuple(lost), tuple(back),
-                     tuple(left), tuple(kill), tuple(paused))
+                     tuple(left), tuple(kill), tuple(paused), until=self._until(key))
+
+    def _until(self, key: Key) -> Key:
+        """The exclusive end of the window that starts at `key`."""
+        single = (key[0], key[1] + 1)
+        if self.lookahead <= 0.0 or self.step <= 0.0:
+            return single
+        t = key[0]
+        cands: list[Key] = [(t + self.lookahead, 0)]
+        k = math.floor(t / self.step)
+        cands += [(j * self.step, m) for j in (k - 1, k, k + 1, k + 2)  # as nodes compute kT
+                  for m in (1, 2)]
+        cands += [(at, 0) for at, _ in self.kills]
+        for p in self.pauses:
+            cands += [(p.at, 0), (p.until, 0), (p.at + self.lease, 0)]
+        return min((c for c in cands if c > key), default=single)
 
     def _next_key(self) -> Key:
         paused = {p.name for p in self.pauses if p.started}

@@ -87,6 +87,7 @@ class ElectionPort:
         self.name, self.names = name, list(names)
         self.roster = frozenset(names)
         self.lockstep = options.clock == "lockstep"
+        self.virtual = options.clock == "virtual"  # deliveries by exact key (release_key)
         self.epoch_file = epoch_file
         self.link, self.outbox, self.log = link, outbox, log
         self.reject, self.order, self.follow = reject, order, follow
@@ -188,7 +189,8 @@ class ElectionPort:
         """One protocol tick with this node's position, neighbour table and liveliness set."""
         if not self.lockstep:
             now = max(now, self.ticked_t)
-            self.release(now)
+            if not self.virtual:  # virtual: the agenda released everything due by this key
+                self.release(now)
         neighbours = {self.names[j]: ElectionHeard(h.pos, h.t) for j, h in known.items()}
         self.ticked_t, self.tick_pos, self.tick_alive = now, pos, alive
         self.carry_out(self.node.on_tick(now, pos, neighbours, alive), now)

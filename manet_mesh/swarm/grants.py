@@ -26,7 +26,8 @@ INF_KEY: Key = (math.inf, 0)
 
 @dataclass(frozen=True)
 class Grant:
-    """Window `window`: every node handles what it received, then its events at `key`.
+    """Window `window`: every node handles what it received, then its events with keys in
+    [key, until) (`until` None: at `key` only, i.e. until = (key.t, key.micro + 1)).
 
     `expect[name]` is how many messages `name` had sent (both channels) when it reported
     the previous window: a node handles nothing before it has received that many from each.
@@ -44,6 +45,12 @@ class Grant:
     kill: tuple[str, ...] = ()
     paused: tuple[str, ...] = ()
     end: bool = False
+    until: Key | None = None
+
+    @property
+    def bound(self) -> Key:
+        """The exclusive upper key of the window."""
+        return self.until if self.until is not None else (self.key[0], self.key[1] + 1)
 
 
 @dataclass(frozen=True)
@@ -68,7 +75,8 @@ def encode_grant(g: Grant) -> bytes:
     return bytes(msgpack.packb({
         "v": VT_VERSION, "type": "grant", "window": g.window, "t": g.key[0], "m": g.key[1],
         "expect": g.expect, "lost": list(g.lost), "back": list(g.back), "left": list(g.left),
-        "kill": list(g.kill), "paused": list(g.paused), "end": g.end}))
+        "kill": list(g.kill), "paused": list(g.paused), "end": g.end,
+        "ut": g.bound[0], "um": g.bound[1]}))
 
 
 def encode_done(d: Done) -> bytes:
@@ -140,13 +148,18 @@ def decode_grant(buf: bytes, roster: frozenset[str]) -> Grant | str:
     lists = {n: _names(env, n, "grant", roster)
              for n in ("lost", "back", "left", "kill", "paused")}
     end = _bool(env, "end", "grant")
-    for v in (window, key, *lists.values(), end):
+    until = _key({"t": env.get("ut"), "m": env.get("um")}, "grant.until", inf_ok=False)
+    for v in (window, key, *lists.values(), end, until):
         if isinstance(v, str):
             return v
     assert isinstance(window, int) and isinstance(key, tuple) and isinstance(end, bool)
+    assert isinstance(until, tuple)
+    if until <= key:
+        return f"grant.until: {until} is not after the key {key}"
     names = {n: v for n, v in lists.items() if isinstance(v, tuple)}
     return Grant(window, key, dict(expect), lost=names["lost"], back=names["back"],
-                 left=names["left"], kill=names["kill"], paused=names["paused"], end=end)
+                 left=names["left"], kill=names["kill"], paused=names["paused"], end=end,
+                 until=until)
 
 
 def decode_done(buf: bytes, roster: frozenset[str]) -> Done | str:

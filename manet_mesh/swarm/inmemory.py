@@ -33,7 +33,7 @@ from manet_mesh.swarm.grants import Grant
 from manet_mesh.swarm.memory import MemoryBus
 from manet_mesh.swarm.options import resolve
 from manet_mesh.swarm.process import NodeConfig, NodeProcess
-from manet_mesh.swarm.virtual import VirtualAgenda, canonical
+from manet_mesh.swarm.virtual import VirtualAgenda, canonical, min_link_delay
 
 T0_WALL = 1_000_000.0  # fake wall time of sim t = 0 [s since epoch]
 
@@ -61,6 +61,7 @@ class InMemorySwarm:
     run_dir: Path
     options: Mapping[str, Any] = field(default_factory=dict)  # run options, as a layer
     step_timeout: float = 5.0  # lockstep barrier: a deadlocked run fails this soon [wall s]
+    lookahead: float | None = None  # virtual: window width [s]; None: the smallest delay
 
     def __post_init__(self) -> None:
         self.opts = resolve(self.options)
@@ -132,8 +133,9 @@ class InMemorySwarm:
         assert self.opts.clock == "virtual", "run_virtual needs clock = virtual"
         faults = [parse_fault("kill", k) for k in self.opts.kill] + [
             parse_fault("pause", p) for p in self.opts.pause]
-        coord = Coordinator(self.names, faults)
         agendas = {n: VirtualAgenda(p) for n, p in self.procs.items()}
+        la = next(iter(agendas.values())).lookahead if self.lookahead is None else self.lookahead
+        coord = Coordinator(self.names, faults, lookahead=la, step=self.scenario.T)
         grant: Grant | None = None
         for n, p in self.procs.items():
             p.drain()  # the liveliness tokens
@@ -174,7 +176,8 @@ class InMemorySwarm:
         assert self.opts.clock == "virtual", "run_virtual_threads needs clock = virtual"
         faults = [parse_fault("kill", k) for k in self.opts.kill] + [
             parse_fault("pause", p) for p in self.opts.pause]
-        coord = Coordinator(self.names, faults)
+        coord = Coordinator(self.names, faults, lookahead=min_link_delay(
+            next(iter(self.procs.values())).link), step=self.scenario.T)
 
         def one(proc: NodeProcess) -> None:
             try:

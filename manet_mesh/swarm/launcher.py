@@ -232,7 +232,10 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
     from manet_mesh.swarm.vthost import CoordinatorHost
 
     names = [n.name for n in la.sc.nodes]
-    with (CoordinatorHost(la.run_id, la.hub, names, plan.faults) as host,
+    # the lookahead is the smallest delay of any radio message: the run's T_c (no per-link
+    # overrides are set from the command line; a degraded link must lower it)
+    with (CoordinatorHost(la.run_id, la.hub, names, plan.faults, lookahead=la.opts.tc,
+                          step=la.sc.T) as host,
           Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress) as mon):
         shown = time.monotonic()
         try:

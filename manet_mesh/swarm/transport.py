@@ -40,8 +40,9 @@ class Transport:
     def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str,
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
                  express: bool = False) -> None:
-        """`express`: send each message at once, unbatched (virtual time, where every
-        window waits for the slowest message: latency is all that counts)."""
+        """`express`: send each message at once, unbatched, and never drop it for congestion
+        (virtual time: every window waits for every message it counts, so a message dropped
+        by a congested queue, as happened beside CPU-bound processes, stalls the run)."""
         self.keys = Keys(run_id)
         self.prefix = self.keys.prefix
         self.name = name
@@ -57,15 +58,17 @@ class Transport:
     def __enter__(self) -> Transport:
         self._session = zenoh.open(self._conf)
         s = self._session
+        congestion = (zenoh.CongestionControl.BLOCK if self._express
+                      else zenoh.CongestionControl.DROP)
         self._pub = s.declare_publisher(self.keys.msg(self.name),
-                                        congestion_control=zenoh.CongestionControl.DROP,
-                                        express=self._express)
+                                        congestion_control=congestion, express=self._express)
         self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
         self._keep.append(s.declare_subscriber(f"{self.prefix}/elect/*", self._on_elect))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
-        self._done_pub = s.declare_publisher(self.keys.done(self.name), express=True)
+        self._done_pub = s.declare_publisher(self.keys.done(self.name), express=True,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
         self._elect_pub = s.declare_publisher(self.keys.elect(self.name),
-                                              congestion_control=zenoh.CongestionControl.DROP,
+                                              congestion_control=congestion,
                                               express=self._express)
         self._keep.append(s.liveliness().declare_subscriber(
             f"{self.prefix}/alive/**", self._on_alive, history=True))

@@ -37,6 +37,7 @@ from manet_mesh.swarm.grants import Done, Grant, Key, decode_grant, encode_done
 
 SEND, BASE_ACT, ACT = 0, 1, 2  # micro steps of a control step's phases
 REPEAT = 1.0  # say ready again this often until the first grant [wall s]
+MAX_EVENTS_PER_WINDOW = 100_000  # a node whose timers never advance fails loudly [1]
 
 
 def peek_seq(payload: bytes) -> int | None:
@@ -79,6 +80,7 @@ class VirtualAgenda:
         self.lookahead = min_link_delay(proc.link)  # [s]
         self.prev: Key = (0.0, 0)  # the window before this one
         self.prev_t = 0.0  # its time [s]
+        self.last: Key = (0.0, 0)  # the last key this node ran events at
         self.held: list[tuple[Key, Inbound]] = []  # received while paused, not yet handled
         self.paused = False
         self.finished = False
@@ -88,7 +90,9 @@ class VirtualAgenda:
     def step_key(self) -> Key:
         return (self.k * self.T, self.act_micro if self.acting else SEND)
 
-    def next_key(self, now: Key, sent_election: bool) -> Key:
+    def next_key(self, now: Key, sent_election: bool, start: Key | None = None) -> Key:
+        """The earliest key after `now` at which anything can happen to this node; with
+        `sent_election`, also the earliest a message it sent since `start` can be due."""
         if self.finished or self.dying:
             return (math.inf, 0)
         cands = [self.step_key()]
@@ -98,8 +102,9 @@ class VirtualAgenda:
             if port.ticked_t > -math.inf:
                 cands.append(max((port.node.next_due(), 0), (now[0], now[1] + 1)))
         if sent_election:
-            cands.append((now[0] + self.lookahead, 0) if self.lookahead > 0
-                         else (now[0], now[1] + 1))
+            s = now if start is None else start
+            cands.append((s[0] + self.lookahead, 0) if self.lookahead > 0
+                         else (s[0], s[1] + 1))
         return min(cands)
 
     def ready(self) -> Done:
@@ -144,6 +149,26 @@ class VirtualAgenda:
             proc.live.pop(n, None)
         if self.paused:
             self._resume(t)
+        bound = g.bound
+        now = key
+        for _ in range(MAX_EVENTS_PER_WINDOW):
+            self._events_at(now)
+            self.last = now
+            if self.finished:
+                break
+            now = self.next_key(now, False)
+            if now >= bound:
+                break
+            proc.vnow = now[0]
+        else:
+            raise RuntimeError(f"{name}: more than {MAX_EVENTS_PER_WINDOW} events in the "
+                               f"window [{key}, {bound}): its timers do not advance")
+        proc.log.maybe_flush(proc.wall.monotonic())
+        return self._done(g, key, proc.outbox.election_sent > elect_before)
+
+    def _events_at(self, key: Key) -> None:
+        """Everything of this node due at `key`: deliveries, step phases, a tick."""
+        proc, t = self.proc, key[0]
         port = proc.election
         if port is not None:
             port.release_key(key)
@@ -154,17 +179,18 @@ class VirtualAgenda:
             else:
                 ticked = True
                 self._act()
+        # exact: a tolerance would tick at another node's key just before the timer, and
+        # which keys a node sees depends on the windows
         if (port is not None and not ticked and not self.finished
                 and port.ticked_t > -math.inf
-                and (t + 1e-9 >= port.node.next_due() or proc.alive() != port.tick_alive)):
+                and (t >= port.node.next_due() or proc.alive() != port.tick_alive)):
             proc.election_tick(t)
-        proc.log.maybe_flush(proc.wall.monotonic())
-        return self._done(g, key, proc.outbox.election_sent > elect_before)
 
     def _done(self, g: Grant, key: Key, sent_election: bool) -> Done:
         p = self.proc
-        return Done(g.window, p.cfg.name, p.outbox.seq, self.next_key(key, sent_election),
-                    dying=self.dying, finished=self.finished)
+        nxt = self.next_key(max(self.last, key), sent_election, start=key)
+        return Done(g.window, p.cfg.name, p.outbox.seq, nxt, dying=self.dying,
+                    finished=self.finished)
 
     def _finish(self) -> None:
         self.proc.finish()

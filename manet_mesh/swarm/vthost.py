@@ -32,11 +32,13 @@ REPEAT = 1.0  # re-publish the last grant after this long without a report [wall
 
 class CoordinatorHost:
     def __init__(self, run_id: str, hub: str, names: Sequence[str],
-                 faults: Sequence[Fault] = ()) -> None:
+                 faults: Sequence[Fault] = (), *, lookahead: float = 0.0,
+                 step: float = 0.0) -> None:
+        """`lookahead` [s] and `step` [s]: as Coordinator's (the smallest radio delay, T)."""
         self.keys = Keys(run_id)
         self.hub = hub
         self.roster = frozenset(names)
-        self.coord = Coordinator(names, faults)
+        self.coord = Coordinator(names, faults, lookahead=lookahead, step=step)
         self.inbox: queue.Queue[bytes] = queue.Queue()
         self.last: Grant | None = None
         self.last_sent = 0.0  # [wall monotonic s]
@@ -52,7 +54,8 @@ class CoordinatorHost:
         self._session = zenoh.open(zenoh_config("tcp/127.0.0.1:0", [self.hub]))
         self._keep.append(self._session.declare_subscriber(
             f"{self.keys.prefix}/vt/done/*", self._on_done))
-        self._pub = self._session.declare_publisher(self.keys.grant(), express=True)
+        self._pub = self._session.declare_publisher(
+            self.keys.grant(), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
