@@ -17,11 +17,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from manet_mesh.runlog import RunLogWriter, read_run, run_file
-from manet_mesh.runlog.nodelog import NodeLogWriter, node_log_path, read_node_log
+from manet_mesh.runlog.nodelog import NodeLogWriter, _rx_json, node_log_path, read_node_log
 from manet_mesh.runlog.schemas import validate
+from manet_mesh.runlog.writer import encode
 
 
 def scenario() -> dict[str, Any]:
@@ -229,3 +232,20 @@ def test_sigkill_loses_at_most_one_flush_period(tmp_path: Path, phase: float, pa
     assert 0 <= lost_ms <= 1000.0 + 250.0  # flush_period, plus one loop gap on a loaded box
     states = log.leaf("state")
     assert [s["step"] for s in states] == list(range(len(states)))  # a clean prefix
+
+
+@settings(max_examples=300, deadline=None)
+@given(t=st.floats(0, 1e6), t_send=st.floats(0, 1e6), seq=st.integers(0, 2**62),
+       delivered=st.booleans(), delay=st.none() | st.floats(0, 100),
+       src=st.sampled_from(["base", "antenna-12", "agent", 'a"b', "é"]),
+       reason=st.sampled_from(["in range", "out of range", "lost"]))
+def test_the_rx_fast_path_writes_the_encoders_bytes(t: float, t_send: float, seq: int,
+                                                    delivered: bool, delay: float | None,
+                                                    src: str, reason: str) -> None:
+    record = {"t": t, "src": src, "type": "pose", "seq": seq, "t_send": t_send,
+              "delivered": delivered, "reason": reason, "delay": delay, "wall": 1.7e9 + t}
+    fast = _rx_json(record)
+    if src in ('a"b', "é"):
+        assert fast is None  # the general encoder escapes those
+    else:
+        assert fast == encode("rx", record)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import example, given
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -16,6 +16,7 @@ from manet_mesh.network.radio import (
     path_redundancy,
     radio_graph,
     reachability,
+    reaches,
 )
 
 
@@ -191,3 +192,17 @@ def test_path_redundancy_sees_the_straight_chain() -> None:
     r = np.full(4, 12.0)
     assert bridge_holds(pos, r)
     assert path_redundancy(pos, r) == (1, 1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 12), st.floats(0.0, 0.6), st.integers(0, 2**32 - 1))
+def test_reaches_agrees_with_the_graph_search(n: int, density: float, seed: int) -> None:
+    """The breadth-first `reaches` (the per-step bridge check) against scipy's search."""
+    rng = np.random.default_rng(seed)
+    g = rng.random((n, n)) < density
+    np.fill_diagonal(g, False)
+    for i in range(n):
+        hops = hop_counts(g, i)
+        for j in range(n):
+            if i != j:
+                assert reaches(g, i, j) == bool(np.isfinite(hops[j])), (i, j)

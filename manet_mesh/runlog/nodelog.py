@@ -20,6 +20,7 @@ installed (no signal handlers, no atexit): the node handles SIGTERM and calls cl
 from __future__ import annotations
 
 import json
+import math
 import operator
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -75,6 +76,7 @@ class NodeLogWriter:
         p = Path(path)
         self.path = p if p.suffix == ".mcap" else node_log_path(p, name)
         self.name = name
+        self._rx_topic = schemas.node_topic(name, "rx")
         self.flush_period = flush_period
         self._file = McapFile(self.path, chunk_size=chunk_size, metadata={
             # The v1 record too, so read_run() opens a node log as a one-node run.
@@ -142,11 +144,14 @@ class NodeLogWriter:
             return True
         return False
 
-    def _write(self, topic: str, schema_key: str, t: float, record: Mapping[str, Any]) -> None:
+    def _write(self, topic: str, schema_key: str, t: float, record: Mapping[str, Any],
+               data: bytes | None = None) -> None:
+        """`data`: the record already encoded (the hot records' fast path), else encoded."""
         if self._closed:
             raise ValueError(f"node log {topic}: writer for {self.path} is already closed")
         log_time = _ns(topic, t)
-        data = encode(topic, record)
+        if data is None:
+            data = encode(topic, record)
         cid = self._channels.get(topic)
         if cid is None:
             sid = self._schema_ids.get(schema_key)
@@ -214,7 +219,7 @@ class NodeLogWriter:
             "delay": None if delay is None else float(delay),
             "wall": time.time(),  # when the node loop took it from the queue [s since epoch]
         }
-        self._write(schemas.node_topic(self.name, "rx"), "rx", t, record)
+        self._write(self._rx_topic, "rx", t, record, _rx_json(record))
 
     def used(
         self, t: float, step: int, neighbours: Mapping[str, float] | Iterable[tuple[str, float]],
@@ -245,6 +250,25 @@ class NodeLogWriter:
         topic = schemas.TOPIC_EVENTS
         self._write(topic, "event", t, event_record(f"node log {topic}", t, node, kind, detail,
                                                     fields))
+
+
+def _plain_str(s: str) -> bool:
+    """JSON needs no escape for it (the encoder's ensure_ascii output is the text itself)."""
+    return s.isascii() and s.isprintable() and '"' not in s and "\\" not in s
+
+
+def _rx_json(r: Mapping[str, Any]) -> bytes | None:
+    """An rx record encoded as `encode` would, byte for byte, about 4x faster (one is
+    written per message received); None (the general encoder) for anything unusual."""
+    t, ts, w, d = r["t"], r["t_send"], r["wall"], r["delay"]
+    if not (math.isfinite(t) and math.isfinite(ts) and math.isfinite(w)
+            and (d is None or math.isfinite(d))
+            and _plain_str(r["src"]) and _plain_str(r["type"]) and _plain_str(r["reason"])):
+        return None
+    return (f'{{"t":{t!r},"src":"{r["src"]}","type":"{r["type"]}","seq":{r["seq"]},'
+            f'"t_send":{ts!r},"delivered":{"true" if r["delivered"] else "false"},'
+            f'"reason":"{r["reason"]}","delay":{"null" if d is None else repr(d)},'
+            f'"wall":{w!r}}}').encode()
 
 
 @dataclass

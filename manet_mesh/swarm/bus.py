@@ -45,6 +45,7 @@ class Keys:
 
     def __init__(self, run_id: str) -> None:
         self.prefix = run_prefix(run_id)
+        self._senders: dict[str, str | None] = {}  # a key per node and channel: small
 
     def msg(self, name: str) -> str:
         return f"{self.prefix}/msg/{name}"
@@ -63,6 +64,16 @@ class Keys:
 
     def sender_of(self, key: str) -> str | None:
         """Node name from a msg or elect key, None when the key is not one of this run."""
+        try:
+            return self._senders[key]
+        except KeyError:
+            pass
+        name = self._sender_of(key)
+        if len(self._senders) < 4096:  # keys from outside the run must not grow it forever
+            self._senders[key] = name
+        return name
+
+    def _sender_of(self, key: str) -> str | None:
         for head in (f"{self.prefix}/msg/", f"{self.prefix}/elect/"):
             if key.startswith(head):
                 return key[len(head):]
