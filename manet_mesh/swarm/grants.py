@@ -94,7 +94,7 @@ def _envelope(buf: bytes, kind: str) -> dict[str, Any] | str:
         return f"{kind}: not msgpack ({type(exc).__name__})"
     if not isinstance(env, dict):
         return f"{kind}: expected a map, got {type(env).__name__}"
-    if env.get("v") != VT_VERSION:
+    if type(env.get("v")) is not int or env["v"] != VT_VERSION:  # True == 1 in Python
         return f"{kind}.v: expected {VT_VERSION}, got {env.get('v')!r}"
     if env.get("type") != kind:
         return f"{kind}.type: expected {kind!r}, got {env.get('type')!r}"
