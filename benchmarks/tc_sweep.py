@@ -276,7 +276,7 @@ def figures(results: Sequence[Result], a: argparse.Namespace,
             wall: float) -> dict[str, float | int | str]:
     seeds = {r.seed for r in results if r.seed is not None}
     out: dict[str, float | int | str] = {
-        "scenario": a.scenario, "chain": a.chain, "loss": a.loss,
+        "scenario": a.scenario, "chain": a.chain, "loss": a.loss, "phases": a.phases,
         "seed": seeds.pop() if len(seeds) == 1 else (a.seed if a.seed is not None else "mixed"),
         "runs": len(results), "runs_failed": sum(not r.ok for r in results), "jobs": a.jobs,
         "wall_s": wall,
@@ -301,7 +301,8 @@ def figures(results: Sequence[Result], a: argparse.Namespace,
 
 def sweep(a: argparse.Namespace, tcs: Sequence[float], out: Path) -> list[Result]:
     cmd = [sys.executable, "-m", "manet_mesh.cli", "sim", a.scenario, "--clock", "virtual",
-           "--chain", a.chain, "--loss", repr(a.loss), "--progress", "none", "--no-plots"]
+           "--chain", a.chain, "--loss", repr(a.loss), "--phases", a.phases,
+           "--progress", "none", "--no-plots"]
     if a.seed is not None:
         cmd += ["--seed", str(a.seed)]
     children = Children()
@@ -350,6 +351,8 @@ def main() -> None:
     ap.add_argument("--tc", type=parse_tcs, default=parse_tcs(DEFAULT_TC),
                     help=f"comma-separated link latencies [s] (default {DEFAULT_TC})")
     ap.add_argument("--loss", type=float, default=0.0, help="per-message drop probability")
+    ap.add_argument("--phases", default="aligned", choices=("aligned", "spread"),
+                    help="nodes step together at kT, or each at its real-time offset")
     ap.add_argument("--seed", type=int, help="initialisation seed (default: the scenario's)")
     ap.add_argument("--jobs", type=int, default=0, help="runs at once (default: all cores)")
     ap.add_argument("--out", help="directory of the runs (default logs/tc-sweep-<UTC time>)")
@@ -380,8 +383,8 @@ def main() -> None:
         from manet_mesh.scenario import load_scenario
 
         seed = next((r.seed for r in results if r.seed is not None), a.seed)
-        plot(results, a.plot, f"{a.scenario}, virtual clock, chain {a.chain}, "
-                              f"loss {a.loss:g}, seed {seed}: latency sweep",
+        plot(results, a.plot, f"{a.scenario}, virtual clock ({a.phases} phases), chain "
+                              f"{a.chain}, loss {a.loss:g}, seed {seed}: latency sweep",
              load_scenario(a.scenario).T)
     figs = figures(results, a, wall)
     figs["source_changed_during_sweep"] = int(bool(moved))

@@ -106,6 +106,8 @@ def test_latency_changes_the_run(two_walls: Scenario, tmp_path: Path) -> None:
     {"chain": "election", "tc": 0.4, "loss": 0.05, "jitter": 0.05, "duration": 25.0,
      "kill": ("antenna-4@12",)},
     {"chain": "supervisor", "tc": 0.2, "loss": 0.1, "duration": 15.0},
+    {"chain": "election", "tc": 0.1, "jitter": 0.1, "duration": 20.0, "phases": "spread",
+     "pause": ("antenna-3@8+4",)},
 ])
 def test_one_process_and_the_node_loops_on_threads_give_identical_logs(
         two_walls: Scenario, tmp_path: Path, opts: dict[str, Any]) -> None:
@@ -121,6 +123,8 @@ def test_one_process_and_the_node_loops_on_threads_give_identical_logs(
     {"chain": "election", "tc": 0.1, "loss": 0.05, "duration": 25.0, "kill": ("antenna-4@12",)},
     {"chain": "election", "tc": 0.4, "jitter": 0.2, "duration": 20.0,
      "pause": ("antenna-2@8+5",)},
+    {"chain": "election", "tc": 0.4, "loss": 0.05, "duration": 20.0, "phases": "spread",
+     "kill": ("antenna-5@9",)},
 ])
 def test_the_windows_do_not_change_the_run(two_walls: Scenario, tmp_path: Path,
                                            opts: dict[str, Any]) -> None:
@@ -142,6 +146,20 @@ def test_a_run_is_identical_when_repeated(two_walls: Scenario, tmp_path: Path) -
     _run(two_walls, tmp_path / "b", **opts)
     assert differences(tmp_path / "a", tmp_path / "b") == []
     assert _log(tmp_path / "a", "base", ["state"]).leaf("state")  # not two empty runs
+
+
+def test_spread_phases_step_each_node_at_its_real_time_offset(two_walls: Scenario,
+                                                              tmp_path: Path) -> None:
+    from manet_mesh.swarm.clocks import step_phase
+
+    _run(two_walls, tmp_path, chain="election", tc=0.05, duration=3.0, phases="spread")
+    offsets = set()
+    for name in ("base", "antenna-2", "agent"):
+        states = _log(tmp_path, name, ["state"]).leaf("state")
+        phase = step_phase(name, two_walls.T)
+        assert [s["t"] for s in states] == [k * two_walls.T + phase for k in range(len(states))]
+        offsets.add(phase)
+    assert len(offsets) == 3
 
 
 # -- faults ---------------------------------------------------------------------------------

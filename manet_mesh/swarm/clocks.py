@@ -94,6 +94,12 @@ class Steppable(Protocol):
     def die(self) -> None: ...
 
 
+def step_phase(name: str, T: float) -> float:
+    """The offset in [0, T) at which node `name` steps in real time (and in virtual time with
+    `--phases spread`) [s]: a hash of its name, so every run and both clocks agree."""
+    return (int(uuid.uuid5(uuid.NAMESPACE_DNS, name)) % 1000) / 1000 * T
+
+
 class SelfKillError(Exception):
     """A node's own lockstep `--kill` took it, where `die` returns (an in-memory node)."""
 
@@ -201,7 +207,7 @@ class RealtimeStepper:
         sc = proc.cfg.scenario
         self.T = sc.T  # [s]
         self.period = sc.T / proc.opts.speed  # [wall s]
-        self.phase = (int(uuid.uuid5(uuid.NAMESPACE_DNS, proc.cfg.name)) % 1000) / 1000 * sc.T
+        self.phase = step_phase(proc.cfg.name, sc.T)
         self.k = 0
 
     def next_t(self) -> float:

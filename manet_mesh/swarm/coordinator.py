@@ -56,10 +56,13 @@ class _Pause:
 
 class Coordinator:
     def __init__(self, members: Sequence[str], faults: Sequence[Fault] = (),
-                 lease: float = LEASE, *, lookahead: float = 0.0, step: float = 0.0) -> None:
+                 lease: float = LEASE, *, lookahead: float = 0.0, step: float = 0.0,
+                 barriers: Sequence[tuple[float, int]] = ((0.0, 1), (0.0, 2))) -> None:
         """`lookahead`: the smallest delay of a radio message [s] (0: single-key windows);
-        `step`: the control period T [s], for the barrier keys (kT, 1)."""
+        `step`: the control period T [s]; `barriers`: (offset [s], micro) of each node's
+        control phase, barrier keys at kT + offset."""
         self.lookahead, self.step = lookahead, step
+        self.barriers = tuple(sorted(set(barriers)))
         self.members: dict[str, Key] = {}  # awaited members -> their reported next key
         self.sent: dict[str, int] = {}  # per member, messages sent so far [1]
         self.ready: set[str] = set()
@@ -175,8 +178,8 @@ class Coordinator:
         t = key[0]
         cands: list[Key] = [(t + self.lookahead, 0)]
         k = math.floor(t / self.step)
-        cands += [(j * self.step, m) for j in (k - 1, k, k + 1, k + 2)  # as nodes compute kT
-                  for m in (1, 2)]
+        cands += [(j * self.step + off, m) for j in (k - 1, k, k + 1, k + 2)  # as nodes do
+                  for off, m in self.barriers]
         cands += [(at, 0) for at, _ in self.kills]
         for p in self.pauses:
             cands += [(p.at, 0), (p.until, 0), (p.at + self.lease, 0)]

@@ -33,7 +33,7 @@ from manet_mesh.swarm.grants import Grant
 from manet_mesh.swarm.memory import MemoryBus
 from manet_mesh.swarm.options import resolve
 from manet_mesh.swarm.process import NodeConfig, NodeProcess
-from manet_mesh.swarm.virtual import VirtualAgenda, canonical, min_link_delay
+from manet_mesh.swarm.virtual import VirtualAgenda, barrier_phases, canonical, min_link_delay
 
 T0_WALL = 1_000_000.0  # fake wall time of sim t = 0 [s since epoch]
 
@@ -135,7 +135,9 @@ class InMemorySwarm:
             parse_fault("pause", p) for p in self.opts.pause]
         agendas = {n: VirtualAgenda(p) for n, p in self.procs.items()}
         la = next(iter(agendas.values())).lookahead if self.lookahead is None else self.lookahead
-        coord = Coordinator(self.names, faults, lookahead=la, step=self.scenario.T)
+        coord = Coordinator(self.names, faults, lookahead=la, step=self.scenario.T,
+                            barriers=barrier_phases(self.names, self.scenario.T,
+                                                    self.opts.phases))
         grant: Grant | None = None
         for n, p in self.procs.items():
             p.drain()  # the liveliness tokens
@@ -177,7 +179,8 @@ class InMemorySwarm:
         faults = [parse_fault("kill", k) for k in self.opts.kill] + [
             parse_fault("pause", p) for p in self.opts.pause]
         coord = Coordinator(self.names, faults, lookahead=min_link_delay(
-            next(iter(self.procs.values())).link), step=self.scenario.T)
+            next(iter(self.procs.values())).link), step=self.scenario.T,
+            barriers=barrier_phases(self.names, self.scenario.T, self.opts.phases))
 
         def one(proc: NodeProcess) -> None:
             try:

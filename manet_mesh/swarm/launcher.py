@@ -229,13 +229,15 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
     """Host the virtual clock's coordinator until every node has ended (faults land at the
     coordinator's keys: nothing is signalled from here)."""
     from manet_mesh.swarm.monitor import Monitor
+    from manet_mesh.swarm.virtual import barrier_phases
     from manet_mesh.swarm.vthost import CoordinatorHost
 
     names = [n.name for n in la.sc.nodes]
     # the lookahead is the smallest delay of any radio message: the run's T_c (no per-link
     # overrides are set from the command line; a degraded link must lower it)
     with (CoordinatorHost(la.run_id, la.hub, names, plan.faults, lookahead=la.opts.tc,
-                          step=la.sc.T) as host,
+                          step=la.sc.T,
+                          barriers=barrier_phases(names, la.sc.T, la.opts.phases)) as host,
           Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress) as mon):
         shown = time.monotonic()
         try:

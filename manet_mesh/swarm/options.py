@@ -78,6 +78,10 @@ class RunOptions:
                                 "sight)"))
     los_factor: float = opt(0.5, Spec("r_max multiplier when a wall cuts the line (with --los)",
                                       unit="1", lo=0.0, hi=1.0))
+    phases: Literal["aligned", "spread"] = opt("aligned", Spec(
+        "when nodes step: all at kT (as lockstep; with T_c = 0 and the supervisor the run "
+        "equals lockstep), or each at its own offset in [0, T) as in real time",
+        choices=("aligned", "spread"), clocks=("virtual",)))
     duration: float | None = opt(None, Spec("run length, instead of the scenario's",
                                             unit="sim s", lo=0.0, lo_open=True))
     seed: int | None = opt(None, Spec("initialisation seed, instead of the scenario's",

@@ -33,6 +33,7 @@ import msgpack
 
 from manet_mesh.sim import stop_now
 from manet_mesh.swarm.bus import Inbound
+from manet_mesh.swarm.clocks import step_phase
 from manet_mesh.swarm.grants import Done, Grant, Key, decode_grant, encode_done
 
 SEND, BASE_ACT, ACT = 0, 1, 2  # micro steps of a control step's phases
@@ -61,6 +62,17 @@ def canonical(keys: Any, items: Sequence[Inbound]) -> list[Inbound]:
     return sorted((i for i in items if i.kind in ("msg", "elect")), key=order)  # stable
 
 
+def node_phase(name: str, T: float, phases: str) -> float:
+    """A node's step offset [s]: 0 when aligned, its real-time one when spread."""
+    return 0.0 if phases == "aligned" else step_phase(name, T)
+
+
+def barrier_phases(names: Sequence[str], T: float, phases: str) -> list[tuple[float, int]]:
+    """(offset [s], micro) of every node's control phase: the coordinator's barriers."""
+    return [(node_phase(n, T, phases), BASE_ACT if i == 0 else ACT)
+            for i, n in enumerate(names)]
+
+
 def min_link_delay(link: Any) -> float:
     """The smallest delay any message can have on this radio [s] (jitter is >= 0)."""
     return float(min([link.params.tc] + [p.tc for p in link.overrides.values()]))
@@ -77,6 +89,7 @@ class VirtualAgenda:
         self.k = 0  # the step in progress or next [1]
         self.acting = False  # step k has published its pose; its control phase is next
         self.act_micro = BASE_ACT if proc.is_base else ACT
+        self.phase = node_phase(proc.cfg.name, sc.T, proc.opts.phases)  # [s]
         self.lookahead = min_link_delay(proc.link)  # [s]
         self.prev: Key = (0.0, 0)  # the window before this one
         self.prev_t = 0.0  # its time [s]
@@ -87,8 +100,11 @@ class VirtualAgenda:
         self.dying = False
 
     # -- keys -------------------------------------------------------------------------------
+    def step_t(self) -> float:
+        return float(self.k * self.T + self.phase)  # [s]
+
     def step_key(self) -> Key:
-        return (self.k * self.T, self.act_micro if self.acting else SEND)
+        return (self.step_t(), self.act_micro if self.acting else SEND)
 
     def next_key(self, now: Key, sent_election: bool, start: Key | None = None) -> Key:
         """The earliest key after `now` at which anything can happen to this node; with
@@ -200,14 +216,14 @@ class VirtualAgenda:
         if self.k > self.last_step:
             self._finish()
             return
-        t = self.k * self.T
+        t = self.step_t()
         self.proc.begin_step(t)
         self.proc.send_pose(self.k, t)
         self.acting = True
 
     def _act(self) -> None:
         proc, k = self.proc, self.k
-        t = k * self.T
+        t = self.step_t()
         proc.release(t)
         agent = proc.latest.get("agent")
         done_at = proc.node.done_at if proc.cfg.name == "agent" or agent is None else (
@@ -233,7 +249,7 @@ class VirtualAgenda:
             self.k += 1
             self.acting = False
         if self.k > first:
-            self.proc.hold_still(range(first, self.k), 0.0)
+            self.proc.hold_still(range(first, self.k), self.phase)
         if self.k > self.last_step:
             self._finish()
 

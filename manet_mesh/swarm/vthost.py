@@ -33,12 +33,14 @@ REPEAT = 1.0  # re-publish the last grant after this long without a report [wall
 class CoordinatorHost:
     def __init__(self, run_id: str, hub: str, names: Sequence[str],
                  faults: Sequence[Fault] = (), *, lookahead: float = 0.0,
-                 step: float = 0.0) -> None:
-        """`lookahead` [s] and `step` [s]: as Coordinator's (the smallest radio delay, T)."""
+                 step: float = 0.0,
+                 barriers: Sequence[tuple[float, int]] = ((0.0, 1), (0.0, 2))) -> None:
+        """`lookahead` [s], `step` [s], `barriers`: as Coordinator's."""
         self.keys = Keys(run_id)
         self.hub = hub
         self.roster = frozenset(names)
-        self.coord = Coordinator(names, faults, lookahead=lookahead, step=step)
+        self.coord = Coordinator(names, faults, lookahead=lookahead, step=step,
+                                 barriers=barriers)
         self.inbox: queue.Queue[bytes] = queue.Queue()
         self.last: Grant | None = None
         self.last_sent = 0.0  # [wall monotonic s]
