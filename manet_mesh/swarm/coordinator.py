@@ -106,18 +106,19 @@ class Coordinator:
     def on_exit(self, name: str) -> Grant | None:
         """A member's process ended without reporting (it crashed, or was killed from
         outside the schedule): it is no longer awaited and is announced lost."""
-        if self.ended or name not in self.members:
+        if self.ended or (name not in self.members and name not in self.roster):
+            return None
+        if self.window == -1:  # before the first grant: the run starts without it
+            self.members.pop(name, None)
+            self.ready.discard(name)
+            self.roster = tuple(n for n in self.roster if n != name)
+            return self._first() if self.roster and self.ready == set(self.roster) else None
+        if name not in self.members:
             return None
         del self.members[name]
         self.reported.discard(name)
-        if name not in self.leaving:
+        if name not in self.leaving:  # a finished or killed one keeps its reason (I4)
             self.dropped.append(name)
-        else:
-            self.leaving.pop(name)
-            self.dropped.append(name)
-        if self.window == -1:
-            self.ready.discard(name)
-            return None
         return self._maybe_grant()
 
     # -- decisions --------------------------------------------------------------------------
@@ -132,8 +133,9 @@ class Coordinator:
         return self._grant()
 
     def _grant(self) -> Grant:
-        lost = [n for n, why in self.leaving.items() if why == "lost"] + self.dropped
-        left = [n for n, why in self.leaving.items() if why == "left"]
+        # sorted: the order reports and exits arrive in must not show (I3)
+        lost = sorted([n for n, why in self.leaving.items() if why == "lost"] + self.dropped)
+        left = sorted(n for n, why in self.leaving.items() if why == "left")
         for n in self.leaving:
             self.members.pop(n, None)
         self.leaving, self.dropped = {}, []
@@ -152,7 +154,7 @@ class Coordinator:
                 kill.append(name)
         back, paused = [], []
         for p in self.pauses:
-            if p.name not in self.members and not p.lost:
+            if p.name not in self.members:  # it ended meanwhile: never back
                 continue
             if not p.started and p.at <= t:
                 p.started = True
