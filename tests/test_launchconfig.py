@@ -14,7 +14,7 @@ from manet_mesh.swarm.config import DEPLOY_DIR, load_launch_config
 @pytest.mark.parametrize("name", sorted(p.stem for p in DEPLOY_DIR.glob("*.toml")))
 def test_shipped_configs_load(name: str) -> None:
     cfg = load_launch_config(name)
-    assert cfg["clock"] in ("lockstep", "realtime")
+    assert cfg["clock"] in ("lockstep", "realtime", "virtual")
 
 
 @pytest.mark.parametrize(("text", "field"), [
