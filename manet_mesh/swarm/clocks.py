@@ -1,4 +1,5 @@
-"""The two clocks a node process can step by: lockstep (a simulator) and realtime (a robot).
+"""Two of the clocks a node process can step by: lockstep (a simulator) and realtime (a
+robot).  The third, virtual time (discrete events, latency costs sim time), is virtual.py.
 
 - lockstep: step k starts when every live node has published its pose of step k-1 and (for
   all but the base) the chain that applies at step k has arrived.  The barrier counts every

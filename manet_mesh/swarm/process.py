@@ -5,7 +5,8 @@ sequence filter -> link model (range, T_c, jitter, loss) -> Node.hear -> control
 integrate -> publish pose (outbox) -> per-node MCAP log.  Remote garbage is counted, logged
 as a `malformed_message` event and dropped; it never stops the loop.
 
-When steps happen is the clock's business (clocks.py drives the step methods here); the
+When steps happen is the clock's business (clocks.py for lockstep and real time, virtual.py
+for the discrete-event clock, drive the step methods here); the
 chain election's glue is electionport.py; numbering and sending is the outbox's.  With
 `--chain supervisor` the base hosts the paper's supervisor, which sees every pose (its
 control plane bypasses the link model, as the paper's supervisor sees the whole platoon).
