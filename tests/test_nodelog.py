@@ -211,18 +211,20 @@ def test_sigkill_loses_at_most_one_flush_period(tmp_path: Path, phase: float, pa
                 assert line, f"child exited early with {proc.poll()}"
                 reports.append(line.split())
         flushed, flush_wall = int(reports[-1][1]), int(reports[-1][2])
+        # The final count is read through the shared mapping the child wrote, not read():
+        # once (in CI) read() after the SIGKILL returned the file's initial zeros.
         with counter.open("rb") as f, mmap.mmap(f.fileno(), 16, access=mmap.ACCESS_READ) as mm:
             target = flush_wall + round(phase * 1e9)
             while struct.unpack_from("<qq", mm, 0)[1] < target:  # the child wrote on till then
                 assert time.monotonic() < deadline, "child stopped writing"
                 time.sleep(0.001)
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait(timeout=30) == -signal.SIGKILL
+            os.kill(proc.pid, signal.SIGKILL)
+            assert proc.wait(timeout=30) == -signal.SIGKILL
+            written, last_written_ns = struct.unpack_from("<qq", mm, 0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=30)
-    written, last_written_ns = struct.unpack("<qq", counter.read_bytes())
     log = read_node_log(path)
     assert log.truncated and log.scenario == scenario() and log.last_wall_ns is not None
     lost, lost_ms = written - log.messages, (last_written_ns - log.last_wall_ns) / 1e6
