@@ -28,7 +28,7 @@ from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.clocks import RealtimeStepper, SelfKillError
 from manet_mesh.swarm.coordinator import Coordinator
-from manet_mesh.swarm.faults import parse_fault
+from manet_mesh.swarm.faults import Fault, parse_fault
 from manet_mesh.swarm.grants import Grant
 from manet_mesh.swarm.memory import MemoryBus
 from manet_mesh.swarm.options import resolve
@@ -131,8 +131,7 @@ class InMemorySwarm:
         node's inbox is taken first (what was sent in the window before), then each node
         runs the window, then the coordinator gets the reports, in node order."""
         assert self.opts.clock == "virtual", "run_virtual needs clock = virtual"
-        faults = [parse_fault("kill", k) for k in self.opts.kill] + [
-            parse_fault("pause", p) for p in self.opts.pause]
+        faults = self._faults()
         agendas = {n: VirtualAgenda(p) for n, p in self.procs.items()}
         la = next(iter(agendas.values())).lookahead if self.lookahead is None else self.lookahead
         coord = Coordinator(self.names, faults, lookahead=la, step=self.scenario.T,
@@ -176,8 +175,7 @@ class InMemorySwarm:
         from manet_mesh.swarm.virtual import run_virtual
 
         assert self.opts.clock == "virtual", "run_virtual_threads needs clock = virtual"
-        faults = [parse_fault("kill", k) for k in self.opts.kill] + [
-            parse_fault("pause", p) for p in self.opts.pause]
+        faults = self._faults()
         coord = Coordinator(self.names, faults, lookahead=min_link_delay(
             next(iter(self.procs.values())).link), step=self.scenario.T,
             barriers=barrier_phases(self.names, self.scenario.T, self.opts.phases))
@@ -228,6 +226,11 @@ class InMemorySwarm:
         return [{"t": self.killed_at.get(n), "node": n, "kind": "node_lost",
                  "detail": "exit status -9 (killed in this process)",
                  "fields": {"exit_status": -9}} for n in self.killed]
+
+    def _faults(self) -> list[Fault]:
+        """The run's --kill and --pause, for the coordinator (validated by plan_launch)."""
+        return [parse_fault("kill", k) for k in self.opts.kill] + [
+            parse_fault("pause", p) for p in self.opts.pause]
 
     def _take(self, name: str) -> list[Any]:
         tr = self.bus.members.get(name)
