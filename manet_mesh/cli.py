@@ -14,6 +14,7 @@ from typing import Any
 
 from manet_mesh.initial import InitialisationError
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
+from manet_mesh.study.cli import add_parser as add_study_parser
 from manet_mesh.swarm.options import OptionError, add_flags
 
 # Exit codes of sim, launch, check and sweep (README "Exit codes").
@@ -51,12 +52,14 @@ def _sim_virtual(args: argparse.Namespace) -> int:
     driver (no Zenoh): the same logs as `launch --clock virtual`, faster."""
     from dataclasses import fields
 
+    from manet_mesh.analysis.timing import write_run_timing
     from manet_mesh.runlog.merge import merge_run
     from manet_mesh.runner import default_out_dir, post_process
     from manet_mesh.swarm.config import load_launch_config
     from manet_mesh.swarm.inmemory import InMemorySwarm
     from manet_mesh.swarm.options import given, to_json
     from manet_mesh.swarm.plan import plan_launch
+    from manet_mesh.swarm.resources import RESOURCES_CSV, process_usage
 
     config = load_launch_config(args.config) if args.config else {}
     plan = plan_launch(load_scenario(args.scenario), config, given(args))
@@ -72,11 +75,13 @@ def _sim_virtual(args: argparse.Namespace) -> int:
                    "scenario": plan.scenario.name, "scenario_source": plan.scenario.source,
                    "seed": plan.scenario.seed, "options": to_json(plan.options)}, fh, indent=2)
     layer = {f.name: getattr(plan.options, f.name) for f in fields(plan.options)}
-    with InMemorySwarm(plan.scenario, out, layer) as swarm:
+    with (process_usage(out / RESOURCES_CSV, "sim"),
+          InMemorySwarm(plan.scenario, out, layer) as swarm):
         swarm.run_virtual()
     merge_run(out, extra_events=swarm.lost_events())
     summary = post_process(out, plots=not args.no_plots)
     _print_summary(summary, out, not args.no_plots)
+    print(write_run_timing(out, plot=not args.no_plots))
     return _verdict(out)
 
 
@@ -130,6 +135,7 @@ def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
 
 
 def _launch(args: argparse.Namespace) -> int:
+    from manet_mesh.analysis.timing import write_run_timing
     from manet_mesh.runlog.merge import merge_run
     from manet_mesh.runner import default_out_dir, post_process
     from manet_mesh.swarm.config import load_launch_config
@@ -158,6 +164,7 @@ def _launch(args: argparse.Namespace) -> int:
             return EXIT_INTERRUPTED
         raise
     _print_summary(summary, out, not args.no_plots)
+    print(write_run_timing(out, plot=not args.no_plots))
     verdict = _verdict(out)
     if interrupted:
         return EXIT_INTERRUPTED
@@ -191,6 +198,22 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"  failed seeds: {failed}")
     print(f"  wrote {out}/sweep.json")
     return EXIT_GUARANTEE_FAILED if failed else EXIT_OK
+
+
+def _timing(args: argparse.Namespace) -> int:
+    from manet_mesh.analysis.timing import TIMING_JSON, TIMING_PNG, timing_report
+
+    try:
+        report = timing_report(args.run_dir, warmup=args.warmup)
+    except ValueError as exc:
+        print(f"manet-mesh timing: bad input: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(report.format())
+    wrote = [report.write_json(args.json or Path(args.run_dir) / TIMING_JSON)]
+    if not args.no_plot:
+        wrote.append(report.write_png(Path(args.run_dir) / TIMING_PNG))
+    print(f"wrote {', '.join(str(p) for p in wrote)}")
+    return EXIT_OK
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -235,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     p.add_argument("--out", help="output directory for sweep.json")
     p.set_defaults(func=_sweep)
+    add_study_parser(sub)
     p = sub.add_parser("diff", help="compare the node logs of two runs record by record "
                                     "(identical for identical inputs on a deterministic clock)")
     p.add_argument("a", help="run directory")
@@ -244,6 +268,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="re-derive the guarantees from a run log alone")
     p.add_argument("run_dir", help="run directory or run.mcap")
     p.set_defaults(func=_check)
+    p = sub.add_parser("timing", help="timing report of a launch or `sim --clock virtual` "
+                                      "run: delays, delivery, ages, compute, CPU and RSS")
+    p.add_argument("run_dir", help="run directory (with nodes/*.mcap)")
+    p.add_argument("--warmup", type=float, default=None, metavar="S",
+                   help="sim seconds excluded at the start (default: 5, at most a quarter "
+                        "of the run)")
+    p.add_argument("--json", help="write the figures here instead of RUN_DIR/timing.json")
+    p.add_argument("--no-plot", action="store_true", help="skip RUN_DIR/timing.png")
+    p.set_defaults(func=_timing)
     return parser
 
 

@@ -188,6 +188,7 @@ class CheckReport:
     samples: int
     truncated: bool
     checks: list[Check]
+    outcomes: dict[str, Any] = field(default_factory=dict)  # see run_outcomes
 
     @property
     def ok(self) -> bool:
@@ -206,6 +207,7 @@ class CheckReport:
             "truncated": self.truncated,
             "ok": self.ok,
             "checks": [asdict(c) for c in self.checks],
+            "outcomes": dict(self.outcomes),
         }
 
     def format(self) -> str:
@@ -223,6 +225,14 @@ class CheckReport:
         hard = [c for c in self.checks if not c.informational]
         failed = [c.name for c in hard if not c.passed]
         verdict = "OK" if self.ok else f"FAILED ({', '.join(failed)})"
+        if self.outcomes:
+            o = self.outcomes
+            goal = "not reached" if o["goal_time_s"] is None else f"{o['goal_time_s']:.1f} s"
+            near = ("-" if o["min_body_distance_m"] is None
+                    else f"{o['min_body_distance_m']:.2f} m")
+            lines.append(f"  outcome: success {o['success']}, last goal {goal}, bridge held at "
+                         f"{o['bridge_fraction']:.1%} of samples, closest antenna-body "
+                         f"{near}, {o['epochs']} chain epochs")
         lines.append(f"{verdict}: {len(hard) - len(failed)}/{len(hard)} checks passed")
         return "\n".join(lines)
 
@@ -498,8 +508,41 @@ def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> Check
     ]
     where = str(run.path) if run.path is not None else "<memory>"
     return CheckReport(
-        run=where, samples=int(run.pos.shape[0]), truncated=run.truncated, checks=checks
+        run=where, samples=int(run.pos.shape[0]), truncated=run.truncated, checks=checks,
+        outcomes=run_outcomes(run, checks),
     )
+
+
+def run_outcomes(run: RunData, checks: list[Check]) -> dict[str, Any]:
+    """The figures a study tabulates per run, derived here so that `check` and the study's
+    runs.csv can never disagree:
+    - success: every goal reached in order and the bridge (eq. 13) held at every sample (the
+      sweep's criterion; for a human agent too, although its checks are informational);
+    - goal_time_s: sim time the last goal was reached [s], None unless every goal was;
+    - bridge_fraction: share of samples at which the bridge held (a sample without base or
+      agent state counts as broken, as in the bridge check);
+    - min_body_distance_m: closest approach of an antenna to any other body [m] (None: never
+      two bodies at once);
+    - epochs: distinct /chain epochs in force during the run."""
+    by_name = {c.name: c for c in checks}
+    goals = by_name["goals reached in order"]
+    s = run.pos.shape[0]
+    held = bridge_series(run) & np.isfinite(run.pos[:, [0, -1], :]).all(axis=(1, 2))
+    reached = goals.extra.get("reached", [])
+    goal_time = (float(reached[-1]["t"]) if goals.passed and reached else None)
+    ant = antenna_columns(run)
+    closest = None
+    if len(ant) and s:
+        d = body_distances(run)[:, ant, :]
+        finite = d[np.isfinite(d)]
+        closest = float(finite.min()) if finite.size else None
+    return {
+        "success": bool(goals.passed and s > 0 and held.all()),
+        "goal_time_s": goal_time,
+        "bridge_fraction": float(held.mean()) if s else 0.0,
+        "min_body_distance_m": closest,
+        "epochs": len({int(c["epoch"]) for c in run.chains}),
+    }
 
 
 def main_check(run_dir: Path | str) -> int:

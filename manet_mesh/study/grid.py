@@ -1,0 +1,142 @@
+"""A study's runs: the cross product of its grid, times its seeds, each with a stable id and the
+exact command that runs it.
+
+A run id is spelled from the values that make the run (grid values, then the seed), e.g.
+`tc-0.1_loss-0_seed-3`, not from its position: so `--resume` after the grid or the seeds were
+extended finds every finished run again, and a directory name tells what ran in it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import re
+import sys
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from manet_mesh.scenario import Scenario
+from manet_mesh.study.spec import Study
+from manet_mesh.swarm.options import OptionError, declared
+from manet_mesh.swarm.plan import LaunchPlan, plan_launch
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9.,@+-]+")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a study: the options its command is given, and which grid cell it is in."""
+
+    run_id: str
+    scenario: str  # built-in name or absolute path
+    mode: str  # launch | sim
+    seed: int
+    cell: tuple[tuple[str, Any], ...]  # the grid values of this run, in grid order
+    options: tuple[tuple[str, Any], ...]  # fixed, then grid options (not the seed)
+
+    @property
+    def option_map(self) -> dict[str, Any]:
+        return dict(self.options)
+
+    @property
+    def clock(self) -> str:
+        return str(self.option_map.get("clock", "lockstep" if self.mode == "launch" else "sim"))
+
+    @property
+    def realtime(self) -> bool:
+        """Runs on the wall clock: it needs the cores to itself (study/runner.py)."""
+        return self.mode == "launch" and self.clock == "realtime"
+
+    def to_json(self) -> dict[str, Any]:
+        def plain(v: Any) -> Any:
+            return list(v) if isinstance(v, tuple) else v
+        return {"run_id": self.run_id, "scenario": self.scenario, "mode": self.mode,
+                "seed": self.seed, "cell": {k: plain(v) for k, v in self.cell},
+                "options": {k: plain(v) for k, v in self.options}}
+
+
+def value_label(value: Any) -> str:
+    """A value as a run id spells it: 0.1 -> '0.1', 1.0 -> '1', () -> 'none', True -> 'on'."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, float):
+        return f"{value:g}" if float(f"{value:g}") == value else repr(value)
+    if isinstance(value, tuple):
+        return ",".join(value_label(v) for v in value) if value else "none"
+    return str(value)
+
+
+def _slug(cell: tuple[tuple[str, Any], ...], seed: int) -> str:
+    parts = [f"{k}-{value_label(v)}" for k, v in cell] + [f"seed-{seed}"]
+    return _UNSAFE.sub("_", "_".join(parts))
+
+
+def expand(study: Study) -> list[Run]:
+    """Every run, grid cells in file order (the first axis slowest), seeds innermost."""
+    axes = list(study.grid.items())
+    runs: list[Run] = []
+    for values in itertools.product(*(vs for _, vs in axes)):
+        cell = tuple((name, v) for (name, _), v in zip(axes, values, strict=True))
+        options = tuple(study.fixed.items()) + cell
+        for seed in study.seeds:
+            runs.append(Run(_slug(cell, seed), study.scenario, study.mode, seed, cell, options))
+    counts: dict[str, int] = {}
+    for r in runs:
+        counts[r.run_id] = counts.get(r.run_id, 0) + 1
+    if any(n > 1 for n in counts.values()):  # two values spelled alike: tell them apart
+        runs = [r if counts[r.run_id] == 1 else Run(
+            f"{r.run_id}-{hashlib.sha1(repr(r.cell).encode()).hexdigest()[:6]}", r.scenario,
+            r.mode, r.seed, r.cell, r.options) for r in runs]
+    return runs
+
+
+def option_flags(options: Mapping[str, Any]) -> list[str]:
+    """The command-line flags that give a run these options (registry spelling)."""
+    by_name = {d.name: d for d in declared()}
+    argv: list[str] = []
+    for name, value in options.items():
+        d = by_name[name]
+        if d.repeatable:
+            for item in value:
+                argv += [d.flag, item]
+        elif d.base_type is bool:
+            argv.append(d.flag if value else "--no-" + d.flag[2:])
+        elif value is not None:
+            argv += [d.flag, repr(value) if isinstance(value, float) else str(value)]
+    return argv
+
+
+def command(run: Run, out_dir: str) -> list[str]:
+    """The command that runs `run` into `out_dir` (what --dry-run prints)."""
+    argv = [sys.executable, "-m", "manet_mesh.cli", run.mode, run.scenario, "--out", out_dir,
+            "--no-plots", "--progress", "none", "--seed", str(run.seed)]
+    return argv + option_flags(run.option_map)
+
+
+def plan_run(run: Run, scenario: Scenario) -> LaunchPlan | None:
+    """Refuse a run exactly as its command would; the plan (None: the centralized sim)."""
+    opts = {**run.option_map, "seed": run.seed}
+    if run.mode == "sim":
+        if "clock" not in opts:
+            extra = sorted(set(opts) - {"seed"})
+            if extra:
+                raise OptionError(
+                    f"{', '.join(extra)}: mode = \"sim\" without clock = \"virtual\" is the "
+                    "centralized reference sim, which has no radio, clock or faults; set "
+                    "clock = \"virtual\" in [fixed] to run the swarm's node runtime in one "
+                    "process")
+            return None
+        if opts["clock"] != "virtual":
+            raise OptionError(f"clock = {opts['clock']!r}: mode = \"sim\" runs in one process, "
+                              "on the virtual clock only; use mode = \"launch\" for lockstep "
+                              "or realtime")
+    return plan_launch(scenario, opts)
+
+
+def iter_cells(runs: list[Run]) -> Iterator[tuple[tuple[tuple[str, Any], ...], list[Run]]]:
+    """The runs grouped by grid cell, cells in expansion order."""
+    order: dict[tuple[tuple[str, Any], ...], list[Run]] = {}
+    for r in runs:
+        order.setdefault(r.cell, []).append(r)
+    yield from order.items()

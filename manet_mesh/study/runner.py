@@ -1,0 +1,236 @@
+"""Run a study: every run not yet done, in parallel where that is honest, then its tables.
+
+Honest parallelism: sim, lockstep and virtual-time runs are deterministic (their outcome is a
+function of their options), so they share the cores, `jobs` at a time (default: every core).
+A real-time run is timed by the wall clock, and runs that compete for the cores miss
+deadlines, which changes what they measure: real-time runs go after the others,
+`realtime_jobs` at a time (default 1: docs/results.md has the measurement), and a run whose
+nodes still missed more than 1% of deadlines is flagged in its row and left out of the
+summary (never silently kept).
+
+On a Dask cluster (`cluster` = a scheduler address) the runs are submitted to
+`distributed.Client(address).get_executor()`, a `concurrent.futures.Executor`, with the same
+limits in flight; the workers must see the study directory (a shared file system) and have
+manet-mesh installed.
+
+Ctrl-C (or SIGTERM) stops cleanly: no new run starts, the runs under way are ended (local
+runs by process group; on a cluster they are cancelled, and a run already started on a worker
+finishes there), every finished run is kept, and `--resume` later runs only the rest.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from manet_mesh.study.execute import end_all, execute_run, finished_row
+from manet_mesh.study.grid import Run, expand
+from manet_mesh.study.spec import Study
+from manet_mesh.study.tables import write_runs, write_summary
+
+STUDY_FILE = "study.json"
+
+
+class StudyRunError(RuntimeError):
+    """The study cannot run into this directory (e.g. it holds another study)."""
+
+
+@dataclass
+class StudyResult:
+    runs: list[Run]
+    rows: dict[str, dict[str, Any]] = field(default_factory=dict)
+    ran: list[str] = field(default_factory=list)  # run ids executed by this invocation
+    reused: list[str] = field(default_factory=list)  # run ids found done (--resume)
+    interrupted: bool = False
+    summary: list[dict[str, Any]] = field(default_factory=list)
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("manet-mesh", "eclipse-zenoh", "numpy", "scipy", "msgpack", "mcap",
+                "matplotlib", "dask", "distributed"):
+        with contextlib.suppress(PackageNotFoundError):
+            out[pkg] = version(pkg)
+    return out
+
+
+def git_commit() -> str | None:
+    """The project's commit (with '-dirty' if its tree has changes), None outside a clone."""
+    here = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], check=True,
+                              capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                "--untracked-files=no"], check=True, capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("-dirty" if dirty else "")
+
+
+def _prepare(study: Study, out: Path, resume: bool) -> None:
+    meta = out / STUDY_FILE
+    if meta.exists() and not resume:
+        raise StudyRunError(f"{out} already holds a study ({meta}); add --resume to finish "
+                            "it, or choose another --out")
+    if meta.exists():
+        old = json.loads(meta.read_text())["study"]
+        new = study.to_json()
+        keep = ("scenario", "mode", "fixed")
+        diff = [k for k in keep if old.get(k) != new.get(k)]
+        if diff:
+            raise StudyRunError(f"--resume: {out} holds a study with another "
+                                f"{', '.join(diff)}; its runs are not this study's")
+
+
+def _write_meta(out: Path, study: Study, info: dict[str, Any]) -> None:
+    tmp = out / (STUDY_FILE + ".tmp")
+    tmp.write_text(json.dumps({"study": study.to_json(), **info}, indent=2, default=str))
+    tmp.replace(out / STUDY_FILE)
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    def on_term(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _bounded(executor: Executor, todo: Sequence[Run], limit: int, root: str, timeout: float,
+             done: Callable[[dict[str, Any]], None]) -> None:
+    """Submit the runs with at most `limit` in flight; `done(row)` as each finishes."""
+    queue = list(todo)
+    flying: dict[Future[dict[str, Any]], Run] = {}
+    try:
+        while queue or flying:
+            while queue and len(flying) < limit:
+                run = queue.pop(0)
+                flying[executor.submit(execute_run, run, root, timeout)] = run
+            finished, _ = wait(list(flying), timeout=0.5, return_when=FIRST_COMPLETED)
+            for f in finished:
+                flying.pop(f)
+                done(f.result())
+    except BaseException:
+        for f in flying:
+            f.cancel()
+        raise
+
+
+def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
+              cluster: str | None = None, resume: bool = False,
+              progress: bool = True) -> StudyResult:
+    """Run what is not yet done into `out`; write runs.csv, summary.csv, study.json, plots."""
+    runs = expand(study)
+    out.mkdir(parents=True, exist_ok=True)
+    _prepare(study, out, resume)
+    res = StudyResult(runs)
+    for r in runs:
+        row = finished_row(out, r) if resume else None
+        if row is not None:
+            res.rows[r.run_id] = row
+            res.reused.append(r.run_id)
+    todo = [r for r in runs if r.run_id not in res.rows]
+    started = datetime.now(UTC).isoformat()
+    info: dict[str, Any] = {
+        "started": started, "finished": None, "interrupted": False,
+        "git_commit": git_commit(), "versions": versions(), "python": sys.version,
+        "platform": platform.platform(), "cpu_count": os.cpu_count(),
+        "jobs": jobs or os.cpu_count() or 1, "realtime_jobs": realtime_jobs,
+        "cluster": cluster, "runs": len(runs), "reused": len(res.reused),
+    }
+    _write_meta(out, study, info)
+    bar = _progress(len(todo), progress)
+
+    executor, limit, client = _executor(cluster, jobs)
+    t_start = time.monotonic()
+
+    def done(row: dict[str, Any]) -> None:
+        res.rows[row["run_id"]] = row
+        res.ran.append(row["run_id"])
+        write_runs(out / "runs.csv", study, runs, res.rows)
+        _report(bar, row, len(res.ran), len(todo), time.monotonic() - t_start)
+
+    try:
+        with _sigterm_interrupts():
+            batch = [r for r in todo if not r.realtime]
+            _bounded(executor, batch, limit, str(out), study.timeout_s, done)
+            batch = [r for r in todo if r.realtime]
+            _bounded(executor, batch, max(1, realtime_jobs), str(out), study.timeout_s, done)
+    except KeyboardInterrupt:
+        res.interrupted = True
+        print("manet-mesh study: interrupted; ending the runs under way", file=sys.stderr)
+        end_all()
+    finally:
+        executor.shutdown(wait=not res.interrupted, cancel_futures=True)
+        if client is not None:
+            client.close()
+        if bar is not None:
+            bar.close()
+    finished = {k: v for k, v in res.rows.items() if v.get("status") != "interrupted"}
+    res.rows = finished
+    write_runs(out / "runs.csv", study, runs, finished)
+    res.summary = write_summary(out / "summary.csv", study, runs, finished)
+    if not res.interrupted:
+        from manet_mesh.study.plots import plot_study
+
+        plot_study(study, runs, finished, out)
+    info.update(finished=datetime.now(UTC).isoformat(), interrupted=res.interrupted,
+                done=len(finished))
+    _write_meta(out, study, info)
+    return res
+
+
+def _executor(cluster: str | None, jobs: int) -> tuple[Executor, int, Any]:
+    """(executor, runs in flight, the Dask client to close or None)."""
+    if cluster is None:
+        n = jobs or os.cpu_count() or 1
+        return ThreadPoolExecutor(max_workers=n), n, None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise StudyRunError("--cluster needs Dask: pip install 'manet-mesh[cluster]'") from None
+    client = Client(cluster, timeout=30)  # type: ignore[no-untyped-call]
+    n = jobs or max(1, sum(client.nthreads().values()))  # type: ignore[no-untyped-call]
+    return client.get_executor(pure=False), n, client  # type: ignore[no-untyped-call]
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled or total == 0 or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
+
+
+def _report(bar: Any, row: dict[str, Any], k: int, total: int, elapsed: float) -> None:
+    status = row.get("status", "?")
+    what = status + (", success" if row.get("success") else
+                     ", no success" if status in ("ok", "failed") else "")
+    if row.get("flagged"):
+        what += ", FLAGGED (deadline misses)"
+    line = f"[{k}/{total}] {row['run_id']}: {what} ({row.get('wall_s', 0.0):.1f} s wall)"
+    if bar is not None:
+        bar.update(1)
+        bar.write(line, file=sys.stderr)
+    else:
+        eta = elapsed / k * (total - k)
+        print(f"{line}; ETA {eta / 60:.1f} min", file=sys.stderr, flush=True)
