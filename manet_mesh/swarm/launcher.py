@@ -29,6 +29,7 @@ from typing import Any
 from manet_mesh.swarm.faults import Action, FaultSchedule
 from manet_mesh.swarm.options import node_argv, to_json
 from manet_mesh.swarm.plan import LaunchPlan
+from manet_mesh.swarm.resources import RESOURCES_CSV, ResourceSampler
 
 GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
 
@@ -71,6 +72,7 @@ class Launcher:
         self.interrupted = False
         self.t0_wall = 0.0  # realtime: wall time of sim t = 0 [s]
         self.killed_at: dict[str, float] = {}  # by a scheduled --kill, at sim t [s]
+        self.sampler: ResourceSampler | None = None  # /proc of the children, once a wall s
 
     def _argv(self, name: str, t0: float) -> list[str]:
         argv = [sys.executable, "-m", module_of(name), "--scenario", self.sc.source,
@@ -113,6 +115,22 @@ class Launcher:
                 self.pgid = proc.pid
             self.children.append(Child(spec.name, proc))
             self._write_pids()
+        realtime = self.opts.clock == "realtime"
+        self.sampler = ResourceSampler(
+            self.out / RESOURCES_CSV,
+            sim_time=(lambda wall: (wall - t0) * self.opts.speed) if realtime else None)
+        self.sample()
+
+    def _ours(self) -> list[tuple[str, int]]:
+        """The children not yet reaped (a PID stays ours until then), and this process."""
+        return [("launcher", os.getpid())] + [
+            (c.name, c.proc.pid) for c in self.children if c.proc.returncode is None]
+
+    def sample(self) -> None:
+        """CPU and RSS of every node process into OUT/resources.csv, about once a wall
+        second (swarm/resources.py); call it from any loop that waits on the run."""
+        if self.sampler is not None:
+            self.sampler.maybe_sample(self._ours)
 
     def _write_pids(self) -> None:
         with (self.out / "pids.json").open("w") as fh:
@@ -155,6 +173,8 @@ class Launcher:
     def stop(self) -> None:
         """End the whole group: SIGTERM, then SIGKILL what is left after GRACE seconds (a
         paused node is resumed first, so that it can end cleanly too)."""
+        if self.sampler is not None:
+            self.sampler.close()
         if self.pgid is None:
             return
         with contextlib.suppress(ProcessLookupError):
@@ -197,6 +217,7 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
         with Monitor(la.run_id, la.hub, scenario, progress=opts.progress) as mon:
             while la.poll():
                 mon.update(timeout=0.02 if faults.pending else 0.5)  # [wall s]
+                la.sample()
                 if faults.pending:
                     t = (time.time() - la.t0_wall) * opts.speed  # [sim s]
                     for action in faults.due(t):
@@ -243,6 +264,7 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
         try:
             while la.poll():
                 host.pump(0.05)  # [wall s]
+                la.sample()
                 la.killed_at.update(host.killed_at)  # before poll reports the death
                 for c in la.children:
                     if c.proc.returncode is not None:
