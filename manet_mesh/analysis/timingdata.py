@@ -180,9 +180,10 @@ def receipts(info: RunInfo, logs: list[NodeLog], warmup: float) -> Receipts:
                 top[src] = max(top.get(src, seq), seq)
                 continue
             cls = link_class(info.kinds[src], info.kinds[dst])
-            if seq in seen[src]:
+            if seq in seen[src]:  # counted once, as a duplicate, and not delivered again
                 out.duplicate[cls] += 1
-            elif seq < top.get(src, -1):
+                continue
+            if seq < top.get(src, -1):
                 out.out_of_order[cls] += 1
             seen[src].add(seq)
             top[src] = max(top.get(src, seq), seq)
