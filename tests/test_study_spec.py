@@ -4,6 +4,7 @@ one expands into runs whose ids, commands and options are what the file says."""
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import pytest
@@ -154,3 +155,43 @@ def test_a_scenario_path_is_found_beside_the_study_file(tmp_path: Path) -> None:
 def test_value_labels_are_short_and_distinct() -> None:
     assert [value_label(v) for v in (0.1, 1.0, 0.30000000000000004, True, (), ("a", "b"))] \
         == ["0.1", "1", "0.30000000000000004", "on", "none", "a,b"]
+
+
+def test_dry_run_prints_every_run_and_its_command_and_creates_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from manet_mesh.cli import main
+
+    p = write(tmp_path, 'scenario = "two-walls"\nseeds = [1, 2]\n[fixed]\nclock = "realtime"\n'
+                        '[grid]\ntc = [0.0, 0.05]\n')
+    out = tmp_path / "out"
+    assert main(["study", str(p), "--out", str(out), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 5 and lines[-1].startswith("4 runs (0 deterministic, 4 real time)")
+    assert lines[1].startswith("tc-0_seed-2: ") and "launch two-walls" in lines[1]
+    assert "--tc 0.05" in lines[2] and "--clock realtime" in lines[2]
+    assert not out.exists()
+
+
+def test_a_bad_study_file_exits_2_naming_the_field_and_runs_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from manet_mesh.cli import main
+
+    p = write(tmp_path, 'scenario = "two-walls"\nseeds = [1]\n[grid]\nlos_factr = [0.5]\n')
+    out = tmp_path / "out"
+    assert main(["study", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and "grid.los_factr" in err and "los_factor" in err
+    assert not out.exists()
+
+
+def test_a_directory_holding_a_study_is_not_overwritten(tmp_path: Path) -> None:
+    from manet_mesh.study.runner import StudyRunError, run_study
+
+    p = write(tmp_path, 'scenario = "two-walls"\nmode = "sim"\nseeds = [1]\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "study.json").write_text(json.dumps({"study": {"scenario": "building"}}))
+    with pytest.raises(StudyRunError, match="--resume"):
+        run_study(load_study(p), out, progress=False)
+    with pytest.raises(StudyRunError, match="another scenario"):
+        run_study(load_study(p), out, resume=True, progress=False)

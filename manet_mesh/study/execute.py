@@ -31,6 +31,7 @@ from manet_mesh.study.grid import Run, command
 
 ROW_FILE = "row.json"  # written last, atomically: its presence means the run is done
 SPEC_FILE = "study-run.json"  # what the run was asked to be (compared on --resume)
+PID_FILE = "study-run.pid"  # the run's command (leader of its own session and group)
 DEADLINE_FLAG = 0.01  # a run whose nodes missed more deadlines than this is flagged [1]
 TERM_GRACE_S = 20.0  # SIGTERM -> SIGKILL of an interrupted run's group [wall s]
 EXIT_INTERRUPTED = 130
@@ -104,6 +105,7 @@ def execute_run(run: Run, root: str, timeout_s: float) -> dict[str, Any]:
                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
         with _lock:
             _children[proc.pid] = proc
+        (d / PID_FILE).write_text(f"{proc.pid}\n")  # which process is this run, while it runs
         try:
             rc = proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:

@@ -180,8 +180,10 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
         print("manet-mesh study: interrupted; ending the runs under way", file=sys.stderr)
         end_all()
     finally:
-        executor.shutdown(wait=not res.interrupted, cancel_futures=True)
-        if client is not None:
+        if client is None:
+            executor.shutdown(wait=not res.interrupted, cancel_futures=True)
+        else:  # Dask's executor has no cancel_futures: pending ones were cancelled above
+            executor.shutdown(wait=not res.interrupted)
             client.close()
         if bar is not None:
             bar.close()

@@ -1,0 +1,106 @@
+"""The study's intervals and tables: the Wilson interval against its formula, the bootstrap
+median interval seeded and sane, and the CSVs readable as they are."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from manet_mesh.study.grid import expand
+from manet_mesh.study.spec import load_study
+from manet_mesh.study.stats import median_ci, wilson
+from manet_mesh.study.tables import cell_text, summary_rows, write_runs, write_summary
+
+
+def wilson_formula(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
+@given(st.integers(1, 200).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
+def test_wilson_is_the_score_interval(kn: tuple[int, int]) -> None:
+    k, n = kn
+    lo, hi = wilson(k, n)
+    flo, fhi = wilson_formula(k, n)
+    assert lo == pytest.approx(flo, abs=1e-9) and hi == pytest.approx(fhi, abs=1e-9)
+    assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
+def test_wilson_edges() -> None:
+    assert all(math.isnan(v) for v in wilson(0, 0))
+    lo, hi = wilson(5, 5)
+    assert hi == pytest.approx(1.0) and 0.5 < lo < 0.6  # never the zero-width [1, 1]
+    with pytest.raises(ValueError, match="not in"):
+        wilson(6, 5)
+
+
+@given(st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=40))
+def test_median_interval_holds_the_median_and_is_repeatable(xs: list[float]) -> None:
+    med, lo, hi = median_ci(xs)
+    assert med == pytest.approx(sorted(xs)[len(xs) // 2] if len(xs) % 2
+                                else (sorted(xs)[len(xs) // 2 - 1] + sorted(xs)[len(xs) // 2]) / 2)
+    assert min(xs) <= lo <= hi <= max(xs)
+    assert median_ci(xs) == (med, lo, hi)  # seeded: a summary is a function of its rows
+
+
+def test_median_interval_degenerate_samples() -> None:
+    assert all(math.isnan(v) for v in median_ci([]))
+    med, lo, hi = median_ci([3.0, float("nan"), None])  # type: ignore[list-item]
+    assert med == 3.0 and math.isnan(lo) and math.isnan(hi)
+    assert median_ci([2.0, 2.0, 2.0]) == (2.0, 2.0, 2.0)
+
+
+def test_cells() -> None:
+    assert [cell_text(v) for v in (None, True, False, float("nan"), 0.1, (), ("a", "b"), 3)] \
+        == ["", "true", "false", "", "0.1", "none", "a;b", "3"]
+
+
+def _row(run_id: str, status: str, success: bool, goal: float | None, **kw: Any
+         ) -> dict[str, Any]:
+    return {"run_id": run_id, "status": status, "success": success, "goal_time_s": goal,
+            "bridge_fraction": 1.0 if success else 0.9, "epochs": 3, "flagged": False,
+            "wall_s": 1.5, **kw}
+
+
+def test_tables_count_what_they_say(tmp_path: Path) -> None:
+    p = tmp_path / "s.toml"
+    p.write_text('scenario = "two-walls"\nseeds = [1, 2, 3, 4]\n[fixed]\nclock = "realtime"\n'
+                 '[grid]\ntc = [0.0, 0.2]\n')
+    study = load_study(p)
+    runs = expand(study)
+    rows = {
+        "tc-0_seed-1": _row("tc-0_seed-1", "ok", True, 120.0),
+        "tc-0_seed-2": _row("tc-0_seed-2", "ok", True, 130.0),
+        "tc-0_seed-3": _row("tc-0_seed-3", "failed", False, None),
+        "tc-0_seed-4": _row("tc-0_seed-4", "ok", True, 500.0, flagged=True),
+        "tc-0.2_seed-1": _row("tc-0.2_seed-1", "error", False, None),
+        "tc-0.2_seed-2": {"run_id": "tc-0.2_seed-2", "status": "interrupted"},
+    }
+    assert write_runs(tmp_path / "runs.csv", study, runs, rows) == 5  # not the interrupted
+    with (tmp_path / "runs.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    assert [r["run_id"] for r in table] == ["tc-0_seed-1", "tc-0_seed-2", "tc-0_seed-3",
+                                            "tc-0_seed-4", "tc-0.2_seed-1"]
+    assert table[0]["clock"] == "realtime" and table[0]["tc"] == "0.0"
+    assert table[2]["goal_time_s"] == "" and table[2]["success"] == "false"
+    summary = summary_rows(study, runs, rows)
+    first = summary[0]
+    assert (first["n"], first["successes"], first["n_flagged"]) == (3, 2, 1)  # flagged out
+    assert first["success_rate"] == pytest.approx(2 / 3)
+    assert (first["success_ci_low"], first["success_ci_high"]) == pytest.approx(wilson(2, 3))
+    assert first["goal_time_s_median"] == 125.0 and first["goal_reached_n"] == 2
+    second = summary[1]
+    assert (second["n"], second["n_error"], second["finished"]) == (0, 1, 1)
+    assert math.isnan(second["success_rate"])
+    write_summary(tmp_path / "summary.csv", study, runs, rows)
+    with (tmp_path / "summary.csv").open() as fh:
+        back = list(csv.DictReader(fh))
+    assert len(back) == 2 and back[1]["success_rate"] == ""
