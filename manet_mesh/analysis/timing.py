@@ -113,7 +113,7 @@ class TimingReport:
     procs: list[td.Process] = field(default_factory=list)
 
     # -- figures ------------------------------------------------------------------------------
-    def _delays(self, cls: str | None = None) -> dict[str, np.ndarray]:
+    def delays(self, cls: str | None = None) -> dict[str, np.ndarray]:
         keep = np.array([cls is None or c == cls for c in self.rx.cls], dtype=bool)
         return {k: np.asarray(getattr(self.rx, k), dtype=float)[keep]
                 for k in ("realized", "modelled", "middleware", "transit_wall")}
@@ -124,8 +124,8 @@ class TimingReport:
         order = [td.link_class(a, b) for i, a in enumerate(ROLES) for b in ROLES[i:]]
         return [c for c in order if c in seen]
 
-    def _class_figures(self, cls: str | None) -> dict[str, float | int]:
-        r, d = self.rx, self._delays(cls)
+    def class_figures(self, cls: str | None) -> dict[str, float | int]:
+        r, d = self.rx, self.delays(cls)
 
         def total(counts: dict[str, int]) -> int:
             return int(sum(counts.values()) if cls is None else counts.get(cls, 0))
@@ -169,7 +169,7 @@ class TimingReport:
 
     def figures(self) -> dict[str, float | int]:
         """The run's flat figures (module docstring); NaN where there is no data."""
-        f = self._class_figures(None)
+        f = self.class_figures(None)
         s = self.steps
         us = np.asarray(s.compute_us, dtype=float)
         f["step_us_p50"] = pct(us, 50)
@@ -206,7 +206,7 @@ class TimingReport:
         out.update({
             "run_dir": str(self.info.run_dir), "clock": self.info.clock,
             "driver": self.info.driver, "warmup_given": self.warmup_given,
-            "link_classes": {c: self._class_figures(c) for c in self.link_classes()},
+            "link_classes": {c: self.class_figures(c) for c in self.link_classes()},
             "roles": roles,
             "by_process": [{"node": p.node, "pid": p.pid, "samples": p.samples,
                             "cpu_percent": p.cpu_percent, "rss_mb_max": p.rss_mb_max}

@@ -7,12 +7,28 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from manet_mesh.analysis.timing import TimingReport
+from manet_mesh.analysis.timingdata import Process, Receipts, RunInfo
+
+
+class TimingReport(Protocol):
+    """What of manet_mesh.analysis.timing.TimingReport is shown here (that module imports
+    this one, so this one does not import it)."""
+
+    info: RunInfo
+    warmup_s: float
+    warmup_given: bool
+    rx: Receipts
+    procs: list[Process]
+
+    def figures(self) -> dict[str, float | int]: ...
+    def class_figures(self, cls: str | None) -> dict[str, float | int]: ...
+    def delays(self, cls: str | None = None) -> dict[str, np.ndarray]: ...
+    def link_classes(self) -> list[str]: ...
+    def to_dict(self) -> dict[str, Any]: ...
 
 
 def _c(x: float | int, spec: str = ".1f") -> str:
@@ -48,7 +64,7 @@ def format_report(rep: TimingReport) -> str:
               "p99", "mw p50", "p99", "late", "ooo", "dup", "missing", "age p50", "p99"]
     rows = []
     for cls in [*rep.link_classes(), None]:
-        g = rep._class_figures(cls)
+        g = rep.class_figures(cls)
         rows.append([cls or "all", _c(g["delivered_count"]), _c(g["delivery_ratio"], ".4f"),
                      _c(g["delay_p50_ms"]), _c(g["delay_p95_ms"]), _c(g["delay_p99_ms"]),
                      _c(g["modelled_delay_p50_ms"]), _c(g["modelled_delay_p99_ms"]),
@@ -112,7 +128,7 @@ def plot_timing(rep: TimingReport, path: Path) -> Path:
         ax1.legend()
     classes = rep.link_classes()
     for cls in classes:
-        d = rep._delays(cls)["realized"] * 1e3
+        d = rep.delays(cls)["realized"] * 1e3
         if d.size:
             ax2.hist(np.clip(d, 0, bins[-1]), bins=bins, histtype="step", label=cls)
     ax2.set(xlabel="realized delay [sim ms]", ylabel="poses", yscale="log",
