@@ -122,7 +122,8 @@ def plot_timing(rep: TimingReport, path: Path) -> Path:
     for a, label in ((real, "realized"), (model, "modelled"), (mw, "middleware share")):
         if a.size:
             ax1.hist(np.clip(a, 0, bins[-1]), bins=bins, histtype="step", label=label)
-    ax1.set(xlabel="one-way delay [sim ms]", ylabel="poses", yscale="log",
+    ax1.set(xlabel="one-way delay [sim ms] (last bin: p99.9 and above)",
+            ylabel="poses", yscale="log",
             title=f"delivered poses ({rep.info.clock}, after {rep.warmup_s:g} s)")
     if real.size:
         ax1.legend()
@@ -131,7 +132,8 @@ def plot_timing(rep: TimingReport, path: Path) -> Path:
         d = rep.delays(cls)["realized"] * 1e3
         if d.size:
             ax2.hist(np.clip(d, 0, bins[-1]), bins=bins, histtype="step", label=cls)
-    ax2.set(xlabel="realized delay [sim ms]", ylabel="poses", yscale="log",
+    ax2.set(xlabel="realized delay [sim ms] (last bin: p99.9 and above)",
+            ylabel="poses", yscale="log",
             title="realized delay by link class")
     if real.size:
         ax2.legend()
