@@ -17,8 +17,8 @@ import pytest
 
 from manet_mesh.analysis.check import check_run
 from manet_mesh.cli import main
+from manet_mesh.study.load import load_study
 from manet_mesh.study.runner import run_study
-from manet_mesh.study.spec import load_study
 
 pytestmark = pytest.mark.slow
 

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from manet_mesh.study.grid import command, expand, option_flags, value_label
-from manet_mesh.study.spec import StudyError, load_study
+from manet_mesh.study.load import load_study
+from manet_mesh.study.spec import StudyError
 from manet_mesh.swarm.options import add_flags, given
 
 

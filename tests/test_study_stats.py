@@ -13,7 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from manet_mesh.study.grid import expand
-from manet_mesh.study.spec import load_study
+from manet_mesh.study.load import load_study
 from manet_mesh.study.stats import median_ci, wilson
 from manet_mesh.study.tables import cell_text, summary_rows, write_runs, write_summary
 

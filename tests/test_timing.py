@@ -181,7 +181,10 @@ def test_the_warm_up_is_excluded_and_defaults_to_5_s(realtime_run: Path) -> None
     assert f["delay_max_ms"] < 1000.0  # the 1 s pick-ups of steps 0..9
     everything = timing_report(realtime_run, warmup=0.0).figures()
     assert everything["delay_max_ms"] == pytest.approx(1000.0)
-    assert everything["age_p99_ms"] == pytest.approx(9000.0)
+    # the 9 s old poses of steps 0..9 are listed but ignored by the controller (stale_after)
+    assert everything["age_p99_ms"] == pytest.approx(600.0)
+    assert everything["age_stale_fraction"] == pytest.approx(20 / 220)
+    assert f["age_stale_fraction"] == 0.0
 
 
 def test_json_has_flat_figures_and_null_for_no_data(realtime_run: Path, tmp_path: Path) -> None:

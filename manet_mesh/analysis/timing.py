@@ -47,8 +47,11 @@ Figure keys (`TimingReport.figures()`, the top level of timing.json):
 - `out_of_order_count`, `duplicate_count`: per (sender, receiver), a pose whose seq is below
   one handled before, or equal to one: in the rx records, plus the poses the sequence filter
   dropped as "stale seq" / "duplicate seq" (`malformed_message` events).
-- `age_p50_ms`, `age_p95_ms`, `age_p99_ms`: age of every neighbour pose a controller step used
-  (`used` records: step time minus the pose's t_send) [sim ms].
+- `age_p50_ms`, `age_p95_ms`, `age_p99_ms`: age of the neighbour poses a controller step
+  considered (`used` records: step time minus the pose's t_send) [sim ms].  A node keeps
+  every pose it ever heard and its `used` record lists them all, but the controller ignores a
+  body not heard for `Tuning.stale_after` (1 s: out of radio range, control/policy.py), so
+  only ages up to that count here; `age_stale_fraction` is the share of listed poses older.
 - `step_us_p50`, `step_us_p99`, `step_us_p50_<role>` (base, antenna, agent, where present):
   controller compute time per step (`used.compute_us`) [us].
 - `deadline_miss_fraction`: real time only (NaN on the clocks without deadlines): steps that
@@ -79,11 +82,13 @@ import numpy as np
 
 from manet_mesh.analysis import timingdata as td
 from manet_mesh.analysis.timingdata import TimingInputError
+from manet_mesh.control.policy import Tuning
 
 __all__ = ["DEFAULT_WARMUP", "TimingInputError", "TimingReport", "timing_report"]
 
 DEFAULT_WARMUP: Final = 5.0  # [sim s]
 ROLES: Final = ("base", "antenna", "agent")
+STALE_AFTER: Final = Tuning().stale_after  # [s] older neighbour poses are ignored by control
 TIMING_JSON: Final = "timing.json"
 TIMING_PNG: Final = "timing.png"
 
@@ -134,8 +139,9 @@ class TimingReport:
         in_range = total(r.judged) + total(r.missing_in_range)
         late = int(sum(lt for c, lt in zip(r.cls, r.late, strict=True)
                        if cls is None or c == cls))
-        ages = [a for c, a in zip(self.steps.age_cls, self.steps.age, strict=True)
-                if cls is None or c == cls]
+        known = [a for c, a in zip(self.steps.age_cls, self.steps.age, strict=True)
+                 if cls is None or c == cls]
+        ages = [a for a in known if a <= STALE_AFTER + 1e-9]  # what the controller considers
         speed = self.info.speed
         return {
             "delay_p50_ms": pct(d["realized"], 50, 1e3),
@@ -165,6 +171,7 @@ class TimingReport:
             "age_p50_ms": pct(ages, 50, 1e3),
             "age_p95_ms": pct(ages, 95, 1e3),
             "age_p99_ms": pct(ages, 99, 1e3),
+            "age_stale_fraction": _ratio(len(known) - len(ages), len(known)),
         }
 
     def figures(self) -> dict[str, float | int]:

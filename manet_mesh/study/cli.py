@@ -44,8 +44,8 @@ def _fmt(v: Any, spec: str = ".2f") -> str:
 def main_study(args: argparse.Namespace) -> int:
     from manet_mesh.study.execute import run_dir_of
     from manet_mesh.study.grid import command, expand
+    from manet_mesh.study.load import load_study
     from manet_mesh.study.runner import StudyRunError, run_study
-    from manet_mesh.study.spec import load_study
 
     if args.jobs < 0 or args.realtime_jobs < 1:
         print("manet-mesh study: bad input: --jobs must be >= 0 and --realtime-jobs >= 1",

@@ -60,7 +60,9 @@ def plot_study(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str
     if not rows:
         return []
     options = list(study.grid) or [""]
-    title = f"{study.name}: {study.scenario}, mode {study.mode}"
+    fixed = ", ".join(f"{k}={value_label(v)}" for k, v in study.fixed.items())
+    title = f"{study.name}: {Path(study.scenario).stem}, mode {study.mode}" + (
+        f" ({fixed})" if fixed else "") + f", seeds x{len(study.seeds)}"
     written = []
     for what, fname in (("success", "success.png"), ("goal", "goal_time.png")):
         fig, axes = plt.subplots(1, len(options), figsize=(5.5 * len(options), 4.2),
@@ -88,7 +90,7 @@ def plot_study(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str
                             label=label)
             if ticks is not None:
                 ax.set_xticks(xs, ticks, rotation=20, fontsize=8)
-            ax.set_xlabel(option or "all runs")
+            ax.set_xlabel(_label(option))
             ax.set_ylabel("success rate (Wilson 95%)" if what == "success"
                           else "goal time, median (bootstrap 95%) [s]")
             if what == "success":
@@ -122,6 +124,16 @@ def plot_study(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str
         plt.close(fig)
         written.append(out / "delay.png")
     return written
+
+
+def _label(option: str) -> str:
+    """An axis label: the option's registry name and unit, e.g. 'tc [s]'."""
+    from manet_mesh.swarm.options import declared
+
+    if not option:
+        return "all runs"
+    unit = next((d.spec.unit for d in declared() if d.name == option), "")
+    return f"{option} [{unit}]" if unit and unit != "1" else option
 
 
 def _finite(v: Any) -> bool:

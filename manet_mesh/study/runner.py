@@ -83,6 +83,14 @@ def git_commit() -> str | None:
     return head + ("-dirty" if dirty else "")
 
 
+def source_stamp() -> dict[str, int]:
+    """mtime [ns] of every source file of manet_mesh and agents: each run imports them
+    afresh, so a study is one measurement only if they did not change under it."""
+    root = Path(__file__).resolve().parents[2]
+    files = [*sorted((root / "manet_mesh").rglob("*.py")), *sorted((root / "agents").glob("*.py"))]
+    return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in files}
+
+
 def _prepare(study: Study, out: Path, resume: bool) -> None:
     meta = out / STUDY_FILE
     if meta.exists() and not resume:
@@ -158,6 +166,7 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
         "cluster": cluster, "runs": len(runs), "reused": len(res.reused),
     }
     _write_meta(out, study, info)
+    stamp = source_stamp()
     bar = _progress(len(todo), progress)
 
     executor, limit, client = _executor(cluster, jobs)
@@ -195,8 +204,13 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
         from manet_mesh.study.plots import plot_study
 
         plot_study(study, runs, finished, out)
+    moved = sorted({k for k, _ in source_stamp().items() ^ stamp.items()})
+    if moved:
+        print(f"manet-mesh study: warning: the source changed during the study "
+              f"({', '.join(moved[:5])}): its runs may not all be of the same code",
+              file=sys.stderr)
     info.update(finished=datetime.now(UTC).isoformat(), interrupted=res.interrupted,
-                done=len(finished))
+                done=len(finished), source_changed_during_study=moved)
     _write_meta(out, study, info)
     return res
 

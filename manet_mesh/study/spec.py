@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario, read_toml
+from manet_mesh.scenario import ScenarioError, builtin_names, read_toml
 from manet_mesh.swarm.options import Declared, OptionError, check_value, declared
 from manet_mesh.tomlfields import unknown_key_message
 
@@ -166,8 +166,8 @@ def _options(table: Any, path: str, problems: list[tuple[str, str]], *,
     return out
 
 
-def load_study(path: str | Path) -> Study:
-    """The checked study of a TOML file, every run of it planned (refused before any runs)."""
+def read_study(path: str | Path) -> Study:
+    """The study of a TOML file, every field checked (study/load.py also plans its runs)."""
     p = Path(path)
     source = str(p)
     data = read_toml(p)  # a missing or broken file: ScenarioError naming it
@@ -200,29 +200,6 @@ def load_study(path: str | Path) -> Study:
     if problems:
         raise StudyError.from_problems(source, problems)
     assert scenario is not None
-    study = Study(source=source, name=str(name), scenario=scenario, mode=mode,
-                  seeds=seeds, fixed=fixed, grid=grid, timeout_s=float(timeout),
-                  description=str(desc))
-    refuse_unrunnable(study)
-    return study
-
-
-def refuse_unrunnable(study: Study) -> None:
-    """Plan every run as its command would, so that a study never stops half-way on a run
-    its command refuses (a kill of an unknown node, lockstep with loss, ...)."""
-    from manet_mesh.study.grid import expand, plan_run
-
-    sc = load_scenario(study.scenario)
-    problems: list[tuple[str, str]] = []
-    seen: set[str] = set()
-    for run in expand(study):
-        try:
-            plan_run(run, sc)
-        except (OptionError, ValueError) as exc:
-            text = str(exc)
-            if text not in seen:  # the same reason for many seeds: said once
-                seen.add(text)
-                where = ", ".join(f"{k}={v!r}" for k, v in run.cell) or "every run"
-                problems.append((f"grid ({where})" if run.cell else "fixed", text))
-    if problems:
-        raise StudyError.from_problems(study.source, problems)
+    return Study(source=source, name=str(name), scenario=scenario, mode=mode,
+                 seeds=seeds, fixed=fixed, grid=grid, timeout_s=float(timeout),
+                 description=str(desc))
