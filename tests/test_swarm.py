@@ -125,3 +125,9 @@ def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
         if rx["delivered"]:
             delays.append(rx["delay"])
     assert delays and min(delays) == pytest.approx(0.05)  # the modelled T_c was applied
+    # a normal end is not a fault: nodes leaving at the end are departures, not losses
+    from manet_mesh.runlog.reader import read_run
+
+    kinds = [e["kind"] for e in read_run(tmp_path).events]
+    assert "peer_lost" not in kinds and "round_aborted" not in kinds, kinds.count("peer_lost")
+    assert "peer_bye" in kinds

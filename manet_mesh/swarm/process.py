@@ -232,8 +232,33 @@ class NodeProcess:
         elif self.live.get(name) == inc:
             self.lose(name)
 
+    def agreed_end(self) -> float:
+        """The sim time the run ends, as every node agrees on it [s]: the duration, or
+        `linger` after the agent completed its route (sim.stop_now)."""
+        agent = self.latest.get("agent")
+        done_at = (self.node.done_at if self.cfg.name == "agent" or agent is None
+                   else agent.done_at)
+        end = self.duration
+        return end if done_at is None else min(end, done_at + self.cfg.scenario.linger)
+
+    def in_last_period(self) -> bool:
+        """Within one period of the agreed end: every node stops at its first step at or
+        after it, so from here on a peer may be gone because the run is over, its Bye
+        still in flight behind its liveliness token (Zenoh does not order the two)."""
+        return self.node_t() >= self.agreed_end() - self.cfg.scenario.T - 1e-9
+
     def lose(self, name: str) -> None:
-        """`name` left the mesh (its token went); a clean exit announced itself with Bye."""
+        """`name` left the mesh (its token went); a clean exit announced itself with Bye.
+        In the run's last period, a departure is the end of the run, not a fault: it is
+        logged as a Bye and the peer stays a member, so that no round is aborted and no
+        shorter chain is committed while the swarm shuts down."""
+        if name in self.live and self.in_last_period():
+            if name not in self.said_bye:
+                self.said_bye.add(name)
+                self.log.event(self.node_t(), self.cfg.name, "peer_bye",
+                               f"{name} left at the end of the run (its Bye not yet heard)",
+                               peer=name, reason="end of run")
+            return
         inc = self.live.pop(name, None)
         if inc is not None and name not in self.said_bye:
             self.log.event(self.node_t(), self.cfg.name, "peer_lost",
