@@ -74,15 +74,16 @@ def run_dir_of(root: str | Path, run: Run) -> Path:
 
 
 def finished_row(root: str | Path, run: Run) -> dict[str, Any] | None:
-    """The row of a run already done with exactly this spec (for --resume), else None."""
+    """The row of a run already done with exactly this spec (for --resume), else None:
+    runs that ended (ok or failed) are kept, runs that could not run are run again."""
     d = run_dir_of(root, run)
     try:
         spec = json.loads((d / SPEC_FILE).read_text())
         row = json.loads((d / ROW_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    if spec != run.to_json() or row.get("status") == "interrupted":
-        return None
+    if spec != run.to_json() or row.get("status") in ("interrupted", "error"):
+        return None  # an error is not an outcome: a resumed study tries the run again
     return dict(row)
 
 
