@@ -128,6 +128,14 @@ def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
           f" ({s['bridge_broken_steps']} steps broken); chains in force: {s['chain_epochs']}"
           " (distinct chain epochs)")
     print(f"  events: {json.dumps(s['events'])}")
+    rec = s.get("recovery") or {}
+    if rec.get("faults"):
+        def sec(v: float | None) -> str:
+            return "-" if v is None else f"{v:.1f} s"
+        print(f"  faults: {rec['faults']}, detected {rec['faults_detected']}, detect median "
+              f"{sec(rec['detect_s_median'])}, recover median {sec(rec['recover_s_median'])};"
+              f" bridge down {rec['bridge_down_inside_s']:.1f} s inside fault windows, "
+              f"{rec['bridge_down_outside_s']:.1f} s outside (docs/recovery.md)")
     print(f"  check of the log: {'all guarantees hold' if s['check_ok'] else 'FAILED'}"
           f" (manet-mesh check {out})")
     print(f"  wrote {out}/run.mcap, summary.json, check.json"

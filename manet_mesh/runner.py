@@ -18,6 +18,7 @@ import numpy as np
 
 from manet_mesh.analysis.check import CheckReport, bridge_series, check_run
 from manet_mesh.analysis.plots import plot_snapshots, plot_timeseries
+from manet_mesh.analysis.recovery import recovery_report
 from manet_mesh.control.policy import Tuning
 from manet_mesh.events import EventKind
 from manet_mesh.runlog.reader import RunData, read_run
@@ -46,35 +47,52 @@ def summarise(result: SimResult) -> dict[str, Any]:
     }
 
 
+def _finite(value: float) -> float | None:
+    """A float for summary.json, None for NaN (an absent agent): JSON has no NaN."""
+    return float(value) if math.isfinite(value) else None
+
+
 def summarise_run(run: RunData, report: CheckReport) -> dict[str, Any]:
-    """The numbers a user looks at first, derived from the run log alone (sim or launch)."""
+    """The numbers a user looks at first, derived from the run log alone (sim or launch).
+
+    Any log the swarm can write is summarised: no samples, no agent state, no goals.
+    `recovery` is the flat per-run recovery summary (analysis/recovery.py, the same as
+    check.json's `recovery.summary`); `fault_recovery` one row per fault window."""
     sc = run.scenario
     agent = run.pos[:, -1, :]
     goals = [g for g in sc["agent"]["goals"] if g["kind"] == "goal"]
     goal_times = [float(e["t"]) for e in run.events if e["kind"] == EventKind.GOAL_REACHED]
-    last = goals[-1]["pos"] if goals else sc["agent"]["goals"][-1]["pos"]
-    tail = run.t >= run.t[-1] - 30.0 + 1e-9
+    route = goals or sc["agent"]["goals"]
+    last = route[-1]["pos"] if route else None
+    t_end = float(run.t[-1]) if run.t.size else 0.0
+    tail = run.t >= t_end - 30.0 + 1e-9
     speeds = np.hypot(run.vel[tail, -1, 0], run.vel[tail, -1, 1])
+    speeds = speeds[np.isfinite(speeds)]
     bridge = bridge_series(run)
     kinds: dict[str, int] = {}  # by kind; a kind this version does not know is counted too
     for ev in run.events:
         kinds[str(ev["kind"])] = kinds.get(str(ev["kind"]), 0) + 1
+    final = agent[-1] if run.t.size else np.array([np.nan, np.nan])
+    recovery = report.recovery or recovery_report(run)
     return {
         "scenario": sc["name"],
         "seed": sc["seed"],
-        "sim_time": float(run.t[-1]),
+        "sim_time": t_end,
         "steps": len(run.t),
         "route_done": len(goal_times) >= len(goals),
         "goal_times": goal_times,
         "bridge_every_step": bool(bridge.all()),
         "bridge_broken_steps": int((~bridge).sum()),
-        "final_agent_pos": [float(agent[-1, 0]), float(agent[-1, 1])],
-        "final_distance_to_last_goal": math.dist(agent[-1], last),
-        "agent_max_speed_last_30s": float(np.nanmax(speeds)) if speeds.size else 0.0,
+        "final_agent_pos": [_finite(final[0]), _finite(final[1])],
+        "final_distance_to_last_goal": (None if last is None
+                                        else _finite(math.dist(final, last))),
+        "agent_max_speed_last_30s": float(speeds.max()) if speeds.size else 0.0,
         "chain_epochs": len({c["epoch"] for c in run.chains}),
         "events": kinds,
         "check_ok": report.ok,
         "truncated_log": run.truncated,
+        "recovery": dict(recovery["summary"]),
+        "fault_recovery": list(recovery["faults"]),
     }
 
 

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import itertools
 import sys
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,141 +30,40 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manet_mesh.analysis.chains import MAX_LISTED, chain_agreement
-from manet_mesh.events import EventKind
-from manet_mesh.geometry import (
-    as_segment_array,
-    moves_cross_segments,
-    point_segment_distances,
-    segments_cross,
+from manet_mesh.analysis.recovery import (
+    FaultTimeline,
+    fault_timeline,
+    format_recovery,
+    recovery_report,
 )
-from manet_mesh.network.radio import radio_graph
+from manet_mesh.analysis.series import (
+    antenna_columns,
+    antennas_reach_base,
+    body_distances,
+    bridge_series,
+    chain_link_lengths,
+    reach_series,
+    silent_antennas,
+    step_speeds,
+    wall_distances,
+    walls,
+)
+from manet_mesh.events import EventKind
+from manet_mesh.geometry import moves_cross_segments, segments_cross
 from manet_mesh.runlog.reader import RunData, read_run
+
+# The series used to live here; they are re-exported for the callers that import them from
+# check (runner, benchmarks, users' scripts).
+__all__ = [
+    "Check", "CheckReport", "antenna_columns", "antennas_reach_base", "body_distances",
+    "bridge_series", "chain_link_lengths", "check_run", "main_check", "reach_series",
+    "run_outcomes", "silent_antennas", "step_speeds", "wall_distances", "walls",
+]
 
 FloatArray = NDArray[np.float64]
 SPEED_SLACK = 1e-6  # relative; float noise of p += v T, not a real allowance
+TOLERANCE = 0.5  # [m] below d_min and the agent clearance that a run may dip (check_run)
 VIA_TOLERANCE = 2.0  # [m] default via tolerance, used as max(goal_tolerance, this)
-
-
-# -- series shared with the plots ----------------------------------------------------------------
-
-
-def walls(run: RunData) -> FloatArray:
-    """(M, 4) wall segments [m]."""
-    segs = [(*o["segment"][0], *o["segment"][1]) for o in run.scenario["obstacles"]]
-    return as_segment_array(segs)
-
-
-def antenna_columns(run: RunData) -> NDArray[np.intp]:
-    return np.array([i for i, k in enumerate(run.kinds) if k == "antenna"], dtype=np.intp)
-
-
-def body_distances(run: RunData) -> FloatArray:
-    """(S, N, N) distances between nodes [m]; NaN where either is absent, inf on the diagonal."""
-    d = run.pos[:, :, None, :] - run.pos[:, None, :, :]
-    dist = np.hypot(d[..., 0], d[..., 1])
-    idx = np.arange(len(run.names))
-    dist[:, idx, idx] = np.inf
-    return np.asarray(dist)
-
-
-def wall_distances(run: RunData, columns: NDArray[np.intp]) -> FloatArray:
-    """(S, len(columns)) distance of each chosen node to its nearest wall [m] (inf: no walls)."""
-    segs = walls(run)
-    s, c = run.pos.shape[0], len(columns)
-    if segs.shape[0] == 0 or s == 0 or c == 0:
-        return np.full((s, c), np.inf)
-    pts = run.pos[:, columns, :].reshape(-1, 2)
-    d = point_segment_distances(pts, segs).min(axis=1)
-    return np.asarray(d.reshape(s, c))
-
-
-def step_speeds(run: RunData) -> tuple[FloatArray, FloatArray]:
-    """(S-1, N) speeds |p[k+1]-p[k]| / (steps between * T) [m/s] and the start time of each."""
-    period = float(run.scenario["T"])
-    dt = np.diff(run.steps).astype(np.float64) * period  # [s]
-    dp = np.diff(run.pos, axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        speed = np.hypot(dp[..., 0], dp[..., 1]) / dt[:, None]
-    return np.asarray(speed), run.t[:-1]
-
-
-def reach_series(run: RunData, columns: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
-    """(S, m, m) reachability over G restricted to `columns` (default: every node).
-
-    G comes from radio_graph (each node's own r_max) per sample; reachability is a boolean
-    transitive closure by repeated squaring over all samples at once, which equals
-    radio.bridge_holds (tested) at a fraction of the cost of a graph search per sample.
-    """
-    cols = np.arange(run.pos.shape[1]) if columns is None else columns
-    r_max = run.node_param("r_max")[cols]
-    pos = run.pos[:, cols, :]
-    s, n = pos.shape[0], pos.shape[1]
-    reach = np.zeros((s, n, n), dtype=bool)
-    for k in range(s):
-        reach[k] = radio_graph(pos[k], r_max)  # absent (NaN) nodes get no edges
-    reach |= np.eye(n, dtype=bool)[None]
-    hops = 1
-    while hops < n - 1:  # after m squarings every walk of up to 2**m hops is covered
-        r32 = reach.astype(np.float32)
-        reach = np.matmul(r32, r32) > 0.0
-        hops *= 2
-    return np.asarray(reach)
-
-
-def bridge_series(run: RunData) -> NDArray[np.bool_]:
-    """(S,) eq. (13) at each sample: base and agent reach each other both ways over G."""
-    reach = reach_series(run)
-    return np.asarray(reach[:, 0, -1] & reach[:, -1, 0])
-
-
-def antennas_reach_base(run: RunData) -> NDArray[np.bool_]:
-    """(S,) every antenna and the base reach each other both ways without the agent.
-
-    An antenna with no position at a sample (it stopped reporting: killed, or its log cut)
-    is left out of that sample: the swarm can only be asked to keep the living connected.
-    A sample without the base fails.
-    """
-    cols = np.arange(run.pos.shape[1] - 1)
-    reach = reach_series(run, cols)
-    heard = np.asarray(np.isfinite(run.pos[:, cols, :]).all(axis=2))  # (S, n+1)
-    both = reach[:, 0, :] & reach[:, :, 0]
-    return np.asarray((both | ~heard).all(axis=1) & heard[:, 0])
-
-
-def silent_antennas(run: RunData) -> NDArray[np.int_]:
-    """(S,) how many antennas have no position at each sample."""
-    cols = np.arange(1, run.pos.shape[1] - 1)
-    return np.asarray((~np.isfinite(run.pos[:, cols, :]).all(axis=2)).sum(axis=1))
-
-
-def chain_link_lengths(run: RunData) -> tuple[FloatArray, list[str]]:
-    """(S, n+1) lengths [m] of chain link j (base->k1, ..., k_{n-1}->k_n) and the agent link.
-
-    Each sample uses the latest /chain at its time; NaN where no chain or an end is absent.
-    """
-    n_ant = len(antenna_columns(run))
-    labels = [f"k{j}->k{j + 1}" if j else "base->k1" for j in range(n_ant)] + ["agent link"]
-    out = np.full((run.pos.shape[0], n_ant + 1), np.nan)
-    if not run.chains or run.pos.shape[0] == 0:
-        return out, labels
-    times = np.array([float(c["t"]) for c in run.chains])
-    which = np.searchsorted(times, run.t + 1e-9, side="right") - 1
-    for ci in np.unique(which[which >= 0]):
-        rows = np.nonzero(which == ci)[0]
-        chain = run.chains[int(ci)]
-        order = list(chain["order"])
-        pairs = list(zip(["base", *order[:-1]], order, strict=True))[:n_ant]
-        if chain.get("agent_link") is not None:
-            pairs_agent = (str(chain["agent_link"]), "agent")
-        else:
-            pairs_agent = None
-        for j, pair in [*enumerate(pairs), (n_ant, pairs_agent)]:
-            if pair is None or pair[0] not in run.names or pair[1] not in run.names:
-                continue
-            a, b = run.index(pair[0]), run.index(pair[1])
-            d = run.pos[rows, a, :] - run.pos[rows, b, :]
-            out[rows, j] = np.hypot(d[:, 0], d[:, 1])
-    return out, labels
 
 
 # -- the report ----------------------------------------------------------------------------------
@@ -189,6 +89,7 @@ class CheckReport:
     truncated: bool
     checks: list[Check]
     outcomes: dict[str, Any] = field(default_factory=dict)  # see run_outcomes
+    recovery: dict[str, Any] = field(default_factory=dict)  # see analysis/recovery.py
 
     @property
     def ok(self) -> bool:
@@ -208,6 +109,7 @@ class CheckReport:
             "ok": self.ok,
             "checks": [asdict(c) for c in self.checks],
             "outcomes": dict(self.outcomes),
+            "recovery": dict(self.recovery),
         }
 
     def format(self) -> str:
@@ -233,6 +135,7 @@ class CheckReport:
             lines.append(f"  outcome: success {o['success']}, last goal {goal}, bridge held at "
                          f"{o['bridge_fraction']:.1%} of samples, closest antenna-body "
                          f"{near}, {o['epochs']} chain epochs")
+        lines += format_recovery(self.recovery)
         lines.append(f"{verdict}: {len(hard) - len(failed)}/{len(hard)} checks passed")
         return "\n".join(lines)
 
@@ -486,19 +389,22 @@ def _events_info(run: RunData) -> Check:
                  extra={"counts": counts, "unknown_kinds": unknown})
 
 
-def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> CheckReport:
+def check_run(run_dir: Path | str | RunData, *, tolerance: float = TOLERANCE,
+              grace: float | None = None) -> CheckReport:
     """Check a run (its directory, its .mcap, or an already read RunData).
 
     `tolerance` [m] is subtracted from d_min and the agent clearance: the paper's set-based
     tasks activate at the limit, so a discrete-time run may dip below it by about v_max T.
+    `grace` [s] after each fault window (default: recovery.grace_s of the run).
     """
     run = run_dir if isinstance(run_dir, RunData) else read_run(run_dir)
     human = run.scenario["agent"]["kind"] == "human"
+    timeline = fault_timeline(run, grace=grace)
     checks = [
         _check_complete(run),
-        _check_bridge(run, human),
-        _check_antenna_chain(run),
-        _check_bodies(run, tolerance),
+        *_windowed(run, timeline, "bridge (eq. 13)", lambda r: _check_bridge(r, human)),
+        *_windowed(run, timeline, "antennas reach the base", _check_antenna_chain),
+        *_windowed(run, timeline, "antenna-body >= d_min", lambda r: _check_bodies(r, tolerance)),
         *_check_walls(run, tolerance, human),
         *_check_speeds(run),
         _check_crossings(run),
@@ -509,8 +415,49 @@ def check_run(run_dir: Path | str | RunData, *, tolerance: float = 0.5) -> Check
     where = str(run.path) if run.path is not None else "<memory>"
     return CheckReport(
         run=where, samples=int(run.pos.shape[0]), truncated=run.truncated, checks=checks,
-        outcomes=run_outcomes(run, checks),
+        outcomes=run_outcomes(run, checks), recovery=recovery_report(run, timeline),
     )
+
+
+def _subset(run: RunData, rows: NDArray[np.bool_]) -> RunData:
+    """The run at the chosen samples only (for the checks judged per sample)."""
+    steps = run.steps[rows] if run.steps.shape[0] == run.t.shape[0] else run.steps
+    return replace(run, t=run.t[rows], pos=run.pos[rows], vel=run.vel[rows], steps=steps)
+
+
+def _windowed(run: RunData, timeline: FaultTimeline, name: str,
+              judge: Callable[[RunData], Check]) -> list[Check]:
+    """A per-sample guarantee judged outside the fault windows (and the grace after each),
+    plus an informational row for the samples inside them.  Without faults: `judge(run)`,
+    unchanged."""
+    if not timeline.windows:
+        return [judge(run)]
+    judged = timeline.judged(run.t)
+    where = f"fault windows ({timeline.labels()}; {timeline.grace_s:.1f} s grace after each)"
+    if judged.any():
+        outside = judge(_subset(run, judged))
+    else:
+        outside = Check(name, True, "no sample outside the fault windows")
+    if not (~judged).any():
+        return [replace(outside, detail=f"outside {where}: {outside.detail}; no sample "
+                                        "inside them")]
+    inside = judge(_subset(run, ~judged))
+    if inside.passed:
+        short = "held" if name.startswith("bridge") else "passed"
+    elif name.startswith("bridge"):
+        broken = inside.worst or 0.0  # the bridge check's worst: samples broken
+        short = f"broken {broken * float(run.scenario['T']):.1f} s ({broken:.0f} samples)"
+    else:
+        short = "violated, see below"
+    main = replace(outside, detail=f"outside fault windows: {outside.detail}; inside "
+                                   f"({timeline.labels()}): {short}",
+                   extra={**outside.extra, "grace_s": timeline.grace_s,
+                          "judged_samples": int(judged.sum()),
+                          "inside_samples": int((~judged).sum()),
+                          "inside_passed": inside.passed})
+    info = Check(f"{name}, inside fault windows", inside.passed, f"{where}: {inside.detail}",
+                 informational=True, worst=inside.worst, t_worst=inside.t_worst)
+    return [main, info]
 
 
 def run_outcomes(run: RunData, checks: list[Check]) -> dict[str, Any]:
