@@ -51,6 +51,8 @@ class EventKind(enum.StrEnum):
     FAULT_ENDED = "fault_ended"
     FAULT_NOT_INJECTED = "fault_not_injected"
     NODE_LOST = "node_lost"
+    NODE_RESTARTED = "node_restarted"
+    NODE_REJOINED = "node_rejoined"
     LOG_TRUNCATED = "log_truncated"
     CHAIN_EPOCH_NOT_RISING = "chain_epoch_not_rising"
     ROUND_STARTED = "round_started"
@@ -128,6 +130,10 @@ SPECS: Final[Mapping[EventKind, KindSpec]] = MappingProxyType({
                                 "due", fault="str", signal="str"),
     K.NODE_LOST: _spec("the launcher saw the node's process end with `exit_status` (negative: "
                        "killed by that signal)", exit_status="int"),
+    K.NODE_RESTARTED: _spec("the launcher started the node again (`fault`, its `restart`-th "
+                            "start) as process `pid`", fault="str", restart="int", pid="int"),
+    K.NODE_REJOINED: _spec("a restarted node (its `restart`-th start) joined the running swarm "
+                           "and steps from here", restart="int"),
     K.LOG_TRUNCATED: _spec("merge: the node log `file` ends mid-write after `records` records "
                            "(the node died); merged up to the cut", file="str", records="int"),
     K.CHAIN_EPOCH_NOT_RISING: _spec("merge: a chain record of `epoch` (`order`) after "

@@ -210,6 +210,9 @@ class RealtimeStepper:
         self.period = sc.T / proc.opts.speed  # [wall s]
         self.phase = step_phase(proc.cfg.name, sc.T)
         self.k = 0
+        if proc.cfg.restart > 0:  # a restarted node steps from the current step, not from 0
+            now = (proc.wall.time() - proc.cfg.t0_wall) * proc.opts.speed  # [sim s]
+            self.k = max(0, math.ceil((now - self.phase) / self.T - 1e-9))
 
     def next_t(self) -> float:
         """Sim time of the next step [s]."""

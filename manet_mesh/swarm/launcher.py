@@ -30,6 +30,7 @@ from manet_mesh.swarm.faults import Action, FaultSchedule
 from manet_mesh.swarm.options import node_argv, to_json
 from manet_mesh.swarm.plan import LaunchPlan
 from manet_mesh.swarm.resources import RESOURCES_CSV, ResourceSampler
+from manet_mesh.swarm.restart import Restart, RestartSchedule
 
 GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
 
@@ -72,6 +73,8 @@ class Launcher:
         self.interrupted = False
         self.t0_wall = 0.0  # realtime: wall time of sim t = 0 [s]
         self.killed_at: dict[str, float] = {}  # by a scheduled --kill, at sim t [s]
+        self.restarts: dict[str, int] = {}  # --restart: starts so far after the first
+        self.extra_groups: set[int] = set()  # process groups of restarts that needed one
         self.sampler: ResourceSampler | None = None  # /proc of the children, once a wall s
 
     def _argv(self, name: str, t0: float) -> list[str]:
@@ -133,6 +136,7 @@ class Launcher:
             self.sampler.maybe_sample(self._ours)
 
     def _write_pids(self) -> None:
+        """name -> pid of its current process (a restarted node's latest)."""
         with (self.out / "pids.json").open("w") as fh:
             json.dump({c.name: c.proc.pid for c in self.children}, fh, indent=2)
 
@@ -155,7 +159,7 @@ class Launcher:
 
     def inject(self, action: Action, t: float) -> None:
         """Send a scheduled fault's signal to its node, by PID, and record it at sim `t`."""
-        child = next(c for c in self.children if c.name == action.node)
+        child = self.current(action.node)
         detail = action.detail
         sent = child.proc.poll() is None
         if not sent:
@@ -170,6 +174,67 @@ class Launcher:
                                        "sent": sent}})
         print(f"launch: t={t:.1f} s {action.node}: {detail}", file=sys.stderr)
 
+    def current(self, name: str) -> Child:
+        """The latest process of node `name` (a restarted node has several)."""
+        return next(c for c in reversed(self.children) if c.name == name)
+
+    def last_position(self, name: str) -> tuple[float, float] | None:
+        """Where node `name` was at its last logged state [m], from its latest node log (a
+        log cut by SIGKILL is read up to the cut); None if it logged none."""
+        from manet_mesh.runlog.nodelog import node_log_path, read_node_log
+
+        k = self.restarts.get(name, 0)
+        path = node_log_path(self.out, name, f".r{k}" if k else "")
+        try:
+            states = read_node_log(path, ["state"]).leaf("state")
+        except (OSError, ValueError):
+            return None
+        if not states:
+            return None
+        pos = states[-1]["pos"]
+        return float(pos[0]), float(pos[1])
+
+    def restart(self, r: Restart, t: float) -> None:
+        """`--restart NAME@T`: SIGKILL the node if it still runs, then start it again where it
+        was, as its next start (nodes/<name>.r<k>.mcap), in the swarm's process group."""
+        child = self.current(r.node)
+        if child.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child.proc.pid, signal.SIGKILL)
+            child.proc.wait()
+            self.killed_at[r.node] = t
+            self.events.append({"t": t, "node": r.node, "kind": "fault_injected",
+                                "detail": f"SIGKILL before the restart ({r.spec()})",
+                                "fields": {"fault": r.spec(), "signal": "SIGKILL",
+                                           "sent": True}})
+        self.poll()  # report the old process's end before its successor starts
+        pos = self.last_position(r.node)
+        k = self.restarts.get(r.node, 0) + 1
+        self.restarts[r.node] = k
+        argv = [*self._argv(r.node, self.t0_wall), "--restart", str(k)]
+        if pos is not None:
+            argv += ["--start-pos", f"{pos[0]!r},{pos[1]!r}"]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with (self.out / "nodes" / f"{r.node}.r{k}.stderr").open("wb") as err:
+            try:
+                proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=err,
+                                        stderr=subprocess.STDOUT, env=env,
+                                        process_group=self.pgid)
+            except PermissionError:  # every member of the group is gone: a group of its own
+                proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=err,
+                                        stderr=subprocess.STDOUT, env=env, process_group=0)
+                self.extra_groups.add(proc.pid)
+        self.children.append(Child(r.node, proc))
+        self._write_pids()
+        self.events.append({"t": t, "node": r.node, "kind": "fault_ended",
+                            "detail": f"started again as pid {proc.pid} ({r.spec()})",
+                            "fields": {"fault": r.spec(), "signal": "respawn", "sent": True}})
+        self.events.append({"t": t, "node": r.node, "kind": "node_restarted",
+                            "detail": f"start {k} at {pos}", "fields": {
+                                "fault": r.spec(), "restart": k, "pid": proc.pid}})
+        print(f"launch: t={t:.1f} s {r.node}: restarted as pid {proc.pid} ({r.spec()})",
+              file=sys.stderr)
+
     def stop(self) -> None:
         """End the whole group: SIGTERM, then SIGKILL what is left after GRACE seconds (a
         paused node is resumed first, so that it can end cleanly too)."""
@@ -177,15 +242,18 @@ class Launcher:
             self.sampler.close()
         if self.pgid is None:
             return
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.pgid, signal.SIGCONT)
-            os.killpg(self.pgid, signal.SIGTERM)
+        groups = [self.pgid, *sorted(self.extra_groups)]
+        for g in groups:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(g, signal.SIGCONT)
+                os.killpg(g, signal.SIGTERM)
         deadline = time.monotonic() + GRACE
         for c in self.children:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.pgid, signal.SIGKILL)
+        for g in groups:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(g, signal.SIGKILL)
         for c in self.children:
             c.proc.wait()
         self.poll()
@@ -211,17 +279,21 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
         # real time: the launcher signals at the wall time of T; lockstep kills are the
         # nodes' own (NodeConfig.kill_at; validate() refuses a lockstep pause)
         faults = FaultSchedule(plan.faults if opts.clock == "realtime" else ())
+        restarts = RestartSchedule(plan.restarts)
         if opts.clock == "virtual":
             _watch_virtual(la, plan)
             return _status(la, status)
         with Monitor(la.run_id, la.hub, scenario, progress=opts.progress) as mon:
-            while la.poll():
-                mon.update(timeout=0.02 if faults.pending else 0.5)  # [wall s]
+            while la.poll() or restarts.pending:
+                busy = faults.pending or restarts.pending
+                mon.update(timeout=0.02 if busy else 0.5)  # [wall s]
                 la.sample()
-                if faults.pending:
+                if busy:
                     t = (time.time() - la.t0_wall) * opts.speed  # [sim s]
                     for action in faults.due(t):
                         la.inject(action, t)
+                    for r in restarts.due(t):
+                        la.restart(r, t)
             for t, action in faults.left_over():
                 la.events.append({"t": t, "node": action.node, "kind": "fault_not_injected",
                                   "detail": f"{action.detail}: the run ended first",

@@ -91,6 +91,10 @@ class RunOptions:
         "supervisor at the base (for comparison)", choices=("election", "supervisor")))
     kill: tuple[str, ...] = opt((), Spec(
         "SIGKILL node NAME at sim time T (repeatable)", unit="sim s", metavar="NAME@T"))
+    restart: tuple[str, ...] = opt((), Spec(
+        "start node NAME again at sim time T as a new process, where it was (SIGKILL first if "
+        "it still runs; the base keeps its epoch) (repeatable)", unit="sim s",
+        metavar="NAME@T", clocks=("realtime",), scope=("launch",)))
     pause: tuple[str, ...] = opt((), Spec(
         "SIGSTOP node NAME at sim time T, SIGCONT D sim seconds later (repeatable)",
         unit="sim s", metavar="NAME@T+D", clocks=("realtime", "virtual"), scope=("launch",)))

@@ -17,6 +17,7 @@ from manet_mesh.initial import initial_positions
 from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.faults import Fault, parse_fault, validate
 from manet_mesh.swarm.options import OptionError, RunOptions, not_applying, resolve
+from manet_mesh.swarm.restart import Restart, parse_restart, validate_restarts
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,7 @@ class LaunchPlan:
     options: RunOptions
     faults: tuple[Fault, ...]
     warnings: tuple[str, ...]
+    restarts: tuple[Restart, ...] = ()  # real time: the launcher respawns these
 
     @property
     def duration(self) -> float:  # [sim s]
@@ -56,4 +58,10 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
         validate(faults, [n.name for n in sc.nodes], clock=opts.clock, duration=duration)
     except ValueError as exc:
         raise OptionError(str(exc)) from None
-    return LaunchPlan(sc, opts, faults, tuple(warnings))
+    try:
+        restarts = tuple(parse_restart(r) for r in opts.restart)
+        validate_restarts(restarts, faults, [n.name for n in sc.nodes], clock=opts.clock,
+                          duration=duration)
+    except ValueError as exc:
+        raise OptionError(str(exc)) from None
+    return LaunchPlan(sc, opts, faults, tuple(warnings), restarts)

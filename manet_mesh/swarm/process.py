@@ -49,6 +49,7 @@ from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
 STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
+REJOIN_WAIT = 5.0  # a restarted node waits at most this long to hear the base [wall s]
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,8 @@ class NodeConfig:
     startup_timeout: float = 60.0  # wait for every node to come alive [wall s]
     step_timeout: float = 30.0  # lockstep: longest wait for one barrier [wall s]
     parent_pid: int | None = None  # exit when this process is gone
+    restart: int = 0  # k-th start of this node (--restart, real time); 0 = the first
+    start_pos: tuple[float, float] | None = None  # a restarted node starts where it was [m]
 
     @property
     def kill_at(self) -> float | None:
@@ -102,8 +105,8 @@ class NodeProcess:
         self.roster = frozenset(self.names)
         self.index = self.names.index(cfg.name)
         start = initial_positions(sc)
-        self.node = Node(self.index, sc, (float(start[self.index, 0]),
-                                          float(start[self.index, 1])), Tuning())
+        here = cfg.start_pos or (float(start[self.index, 0]), float(start[self.index, 1]))
+        self.node = Node(self.index, sc, here, Tuning())
         self.is_base = self.index == 0
         r_max = {n.name: n.r_max for n in sc.nodes}
         self.link = LinkModel(self.opts.link(), sc.seed, r_max, sc.obstacles)
@@ -483,8 +486,24 @@ class NodeProcess:
                 asked = now
             self.pump(now + 0.5, lambda: not self.members_missing())
 
+    def rejoin(self) -> None:
+        """A restarted node (real time): the swarm is running, some members may be gone for
+        good, so it waits only to hear the mesh (the base, or a short deadline), then steps
+        from the current step on."""
+        deadline = self.wall.monotonic() + min(REJOIN_WAIT, self.cfg.startup_timeout)
+        self.tr.query_alive()
+        self.pump(deadline, lambda: "base" in self.live or self.is_base)
+        self.log.event(self.node_t(), self.cfg.name, "node_rejoined",
+                       f"start {self.cfg.restart} at [{self.node.pos[0]:.2f}, "
+                       f"{self.node.pos[1]:.2f}]; alive: {', '.join(sorted(self.live))}",
+                       restart=self.cfg.restart)
+
     def run(self) -> None:
         """Wait for the swarm, then step to the end of the run by the configured clock."""
+        if self.cfg.restart > 0:
+            self.rejoin()
+            run_realtime(self)
+            return
         self.wait_for_members()
         late = self.wall.time() - self.cfg.t0_wall
         if not self.lockstep and not self.virtual and late > 0:
@@ -542,7 +561,8 @@ def _main(cfg: NodeConfig) -> int:
                    else uuid.uuid4().hex[:12])
     node_dir = cfg.run_dir / "nodes"
     node_dir.mkdir(parents=True, exist_ok=True)
-    with (NodeLogWriter(node_dir / f"{cfg.name}.mcap", name=cfg.name, run_id=cfg.run_id,
+    suffix = f".r{cfg.restart}" if cfg.restart else ""  # merge finds a node's logs by metadata
+    with (NodeLogWriter(node_dir / f"{cfg.name}{suffix}.mcap", name=cfg.name, run_id=cfg.run_id,
                         incarnation=incarnation, clock=cfg.options.clock) as log,
           Transport(cfg.run_id, cfg.name, incarnation, listen=cfg.listen,
                     connect=cfg.connect, express=cfg.options.clock == "virtual") as tr):
