@@ -211,7 +211,7 @@ class Launcher:
         pos = self.last_position(r.node)
         k = self.restarts.get(r.node, 0) + 1
         self.restarts[r.node] = k
-        argv = [*self._argv(r.node, self.t0_wall), "--restart", str(k)]
+        argv = [*self._argv(r.node, self.t0_wall), "--start-number", str(k)]
         if pos is not None:
             argv += ["--start-pos", f"{pos[0]!r},{pos[1]!r}"]
         env = dict(os.environ, PYTHONUNBUFFERED="1")

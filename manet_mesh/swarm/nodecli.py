@@ -29,7 +29,7 @@ def parser(role: str) -> argparse.ArgumentParser:
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="wait this long for every node to come alive [wall s]")
-    p.add_argument("--restart", type=int, default=0,
+    p.add_argument("--start-number", type=int, default=0,
                    help="launcher: this is the node's k-th restart (real time; 0 = first start)")
     p.add_argument("--start-pos", type=_point, help="a restarted node's position: X,Y [m]")
     add_flags(p, "node")
@@ -58,4 +58,4 @@ def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig
         name=name, scenario=sc, run_id=a.run_id, run_dir=a.run_dir, listen=a.listen,
         connect=a.connect, options=opts, t0_wall=a.t0,
         parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
-        startup_timeout=a.startup_timeout, restart=a.restart, start_pos=a.start_pos)
+        startup_timeout=a.startup_timeout, restart=a.start_number, start_pos=a.start_pos)
