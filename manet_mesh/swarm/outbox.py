@@ -3,6 +3,11 @@
 Receivers' sequence filters require one strictly increasing `seq` per sender across every
 message type and channel (wire invariants), so exactly one object may hand out numbers: this
 one.  It stamps the number, encodes, publishes on the right key and logs the send.
+
+A restarted node (`--restart`, a new process) must not reuse its predecessor's numbers, or
+every receiver's filter would drop its messages as stale until it caught up: its k-th start
+numbers from k << START_SEQ_BITS (2**48 messages per start, 2**15 starts below the wire's
+2**63), a range no earlier start can have reached.
 """
 
 from __future__ import annotations
@@ -20,10 +25,20 @@ class TxLog(Protocol):
     def tx(self, t: float, msg_type: str, seq: int, nbytes: int) -> None: ...
 
 
+START_SEQ_BITS = 48
+
+
+def first_seq(start_number: int) -> int:
+    """The first seq of a node's `start_number`-th start (0: its first process)."""
+    if not 0 <= start_number < 2 ** (63 - START_SEQ_BITS):
+        raise ValueError(f"start number {start_number} out of range")
+    return start_number << START_SEQ_BITS
+
+
 class Outbox:
-    def __init__(self, transport: NodeTransport, log: TxLog) -> None:
+    def __init__(self, transport: NodeTransport, log: TxLog, *, start_number: int = 0) -> None:
         self.tr, self.log = transport, log
-        self.seq = 0  # the number the next message gets; also how many were sent [1]
+        self.seq = first_seq(start_number)  # the number the next message gets [1]
         self.election_sent = 0  # of them on the election channel [1]
 
     def send(self, msg: Pose | ChainMsg | Bye) -> Pose | ChainMsg | Bye:

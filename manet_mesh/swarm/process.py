@@ -110,7 +110,7 @@ class NodeProcess:
         self.is_base = self.index == 0
         r_max = {n.name: n.r_max for n in sc.nodes}
         self.link = LinkModel(self.opts.link(), sc.seed, r_max, sc.obstacles)
-        self.outbox = Outbox(transport, log)
+        self.outbox = Outbox(transport, log, start_number=cfg.restart)
         self.seq_filter = SeqFilter()
         self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
         self.poses: dict[int, dict[str, Pose]] = {}  # lockstep: raw poses by step
