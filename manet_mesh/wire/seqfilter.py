@@ -17,9 +17,10 @@ class SeqFilter:
     seen before and replaced are remembered (the last `retired_memory` per sender) so a late
     message of a dead instance cannot flip the sender back to it.
 
-    Known limit (wire v1): ChainMsg and Bye carry no incarnation, so they are judged against
-    the sender's current incarnation; a restarted sender's chain messages are dropped as stale
-    until its first Pose arrives.
+    ChainMsg, Bye and election messages carry no incarnation (wire v1), so they are judged
+    against the sender's latest seq whatever its incarnation: a restarted process therefore
+    numbers from a range above every earlier one (swarm/outbox.py first_seq), and its first
+    messages are heard at once instead of being dropped as stale.
     """
 
     def __init__(self, retired_memory: int = 8) -> None:
