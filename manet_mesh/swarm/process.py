@@ -49,7 +49,7 @@ from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
 STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
-REJOIN_WAIT = 5.0  # a restarted node waits at most this long to hear the base [wall s]
+REJOIN_WAIT = 10.0  # a restarted node waits at most this long to hear the mesh [wall s]
 
 
 @dataclass(frozen=True)
@@ -488,11 +488,22 @@ class NodeProcess:
 
     def rejoin(self) -> None:
         """A restarted node (real time): the swarm is running, some members may be gone for
-        good, so it waits only to hear the mesh (the base, or a short deadline), then steps
-        from the current step on."""
+        good, so it does not wait for all of them, only to hear the mesh again (a peer, and
+        the base unless it is the base: the others' Zenoh sessions reconnect to a restarted
+        base's endpoint within about a second), or a short deadline; then it steps from the
+        current step on.  A base that stepped at once would hold a round with nobody known
+        and commit an empty chain."""
         deadline = self.wall.monotonic() + min(REJOIN_WAIT, self.cfg.startup_timeout)
         self.tr.query_alive()
-        self.pump(deadline, lambda: "base" in self.live or self.is_base)
+
+        def heard() -> bool:
+            peers = set(self.live) - {self.cfg.name}
+            return bool(peers) and (self.is_base or "base" in peers)
+
+        while not heard() and self.wall.monotonic() < deadline and not self.stopping:
+            self.pump(min(deadline, self.wall.monotonic() + 0.5), heard)
+            if not heard():
+                self.tr.query_alive()
         self.log.event(self.node_t(), self.cfg.name, "node_rejoined",
                        f"start {self.cfg.restart} at [{self.node.pos[0]:.2f}, "
                        f"{self.node.pos[1]:.2f}]; alive: {', '.join(sorted(self.live))}",
