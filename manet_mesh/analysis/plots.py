@@ -198,7 +198,7 @@ def plot_snapshots(run: RunData, out_png: Path, panels: int = 6) -> None:
         title = f"t = {run.t[k]:.1f} s"
         if faults:
             title += "\n" + _clip("; ".join(faults), 40)
-        ax.set_title(title, fontsize=9, color="darkred" if faults else "black")
+        ax.set_title(title, y=1.0, fontsize=9, color="darkred" if faults else "black")
         ax.tick_params(labelsize=7)
         if n % cols == 0:
             ax.set_ylabel("y [m]", fontsize=8)
@@ -292,7 +292,7 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
         ax_l.axhline(value, color="red", linestyle="--", linewidth=1.0,
                      label=f"r_max = {value:g} m (radio range)")
     ax_l.set_ylabel("link length [m]")
-    ax_l.set_title("chain links in force, by the names of their two ends", fontsize=9,
+    ax_l.set_title("chain links in force, by the names of their two ends", y=1.0, fontsize=9,
                    loc="left", pad=22 if timeline.windows else 6)
     handles, labels = ax_l.get_legend_handles_labels()
     if handles:
@@ -317,8 +317,8 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
                       label=text)
     ax_b.set_ylim(0, len(ant) + 1.2)
     ax_b.set_ylabel("antennas [1]")
-    ax_b.set_title("bridge (eq. 13) and the swarm: red where the bridge is broken", fontsize=9,
-                   loc="left")
+    ax_b.set_title("bridge (eq. 13) and the swarm: red where the bridge is broken", y=1.0,
+                   fontsize=9, loc="left")
     h, _ = ax_b.get_legend_handles_labels()
     h.append(Patch(color="red", alpha=0.5, label="bridge broken" if broken.any()
                    else "bridge broken (never in this run)"))
@@ -337,7 +337,7 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
         ax_v.axvline(gt, color=GOAL_COLOUR, linestyle=":", linewidth=1.2,
                      label="goal reached" if g == 0 else None)
     ax_v.set_ylabel("speed [m/s]")
-    ax_v.set_title("the agent's speed", fontsize=9, loc="left")
+    ax_v.set_title("the agent's speed", y=1.0, fontsize=9, loc="left")
     ax_v.legend(**right)
 
     d_min = run.node_param("d_min")[ant]
@@ -366,7 +366,7 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
         ax_c.axhline(clearance - TOLERANCE, color="blue", linestyle=":", linewidth=1.0,
                      label=f"check's limit: clearance - {TOLERANCE:g} m")
     ax_c.set_ylabel("distance [m]")
-    ax_c.set_title("clearances", fontsize=9, loc="left")
+    ax_c.set_title("clearances", y=1.0, fontsize=9, loc="left")
     ax_c.set_xlabel("sim time t [s]")
     h, _ = ax_c.get_legend_handles_labels()
     if timeline.windows:
