@@ -198,7 +198,12 @@ class Launcher:
         """`--restart NAME@T`: SIGKILL the node if it still runs, then start it again where it
         was, as its next start (nodes/<name>.r<k>.mcap), in the swarm's process group."""
         child = self.current(r.node)
+        # the fault this restart heals: the node's latest kill (else the restart's own kill)
+        kills = [f for f in self.plan.faults if f.kind == "kill" and f.node == r.node
+                 and f.at <= r.at]
+        healed = max(kills, key=lambda f: f.at).spec() if kills else r.spec()
         if child.proc.poll() is None:
+            healed = r.spec()
             with contextlib.suppress(ProcessLookupError):
                 os.kill(child.proc.pid, signal.SIGKILL)
             child.proc.wait()
@@ -228,7 +233,7 @@ class Launcher:
         self._write_pids()
         self.events.append({"t": t, "node": r.node, "kind": "fault_ended",
                             "detail": f"started again as pid {proc.pid} ({r.spec()})",
-                            "fields": {"fault": r.spec(), "signal": "respawn", "sent": True}})
+                            "fields": {"fault": healed, "signal": "respawn", "sent": True}})
         self.events.append({"t": t, "node": r.node, "kind": "node_restarted",
                             "detail": f"start {k} at {pos}", "fields": {
                                 "fault": r.spec(), "restart": k, "pid": proc.pid}})
