@@ -73,7 +73,8 @@ def _sim_virtual(args: argparse.Namespace) -> int:
     with (out / "run.json").open("w") as fh:
         json.dump({"run_id": "mem", "driver": "in-process discrete-event",
                    "scenario": plan.scenario.name, "scenario_source": plan.scenario.source,
-                   "seed": plan.scenario.seed, "options": to_json(plan.options)}, fh, indent=2)
+                   "seed": plan.scenario.seed, "options": to_json(plan.options),
+                   "faults": [f.spec() for f in plan.faults]}, fh, indent=2)
     layer = {f.name: getattr(plan.options, f.name) for f in fields(plan.options)}
     with (process_usage(out / RESOURCES_CSV, "sim"),
           InMemorySwarm(plan.scenario, out, layer) as swarm):

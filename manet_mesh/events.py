@@ -121,13 +121,15 @@ SPECS: Final[Mapping[EventKind, KindSpec]] = MappingProxyType({
     K.STEPS_SKIPPED: _spec("real time: the node woke late and held still through `count` steps "
                            "from `first_step` instead of replaying them",
                            first_step="int", count="int"),
-    K.FAULT_INJECTED: _spec("a scheduled fault (`fault` as on the command line) was carried out "
-                            "by `signal`; `sent` false: the process had already ended",
-                            fault="str", signal="str", sent="bool?"),
-    K.FAULT_ENDED: _spec("a scheduled pause ended: `signal` (SIGCONT) sent for `fault`",
-                         fault="str", signal="str", sent="bool?"),
-    K.FAULT_NOT_INJECTED: _spec("the run ended before the scheduled `fault` (its `signal`) was "
-                                "due", fault="str", signal="str"),
+    K.FAULT_INJECTED: _spec("a scheduled fault (`fault` as on the command line) started: carried "
+                            "out by `signal` (process faults; `sent` false: the process had "
+                            "already ended) or by the link model on `nodes` (link faults)",
+                            fault="str", signal="str?", sent="bool?", nodes="list[str]?"),
+    K.FAULT_ENDED: _spec("a scheduled fault healed: a pause by `signal` (SIGCONT), a link fault "
+                         "(on `nodes`) when its window closed", fault="str", signal="str?",
+                         sent="bool?", nodes="list[str]?"),
+    K.FAULT_NOT_INJECTED: _spec("the run ended before the scheduled `fault` (its `signal`, for a "
+                                "process fault) was due", fault="str", signal="str?"),
     K.NODE_LOST: _spec("the launcher saw the node's process end with `exit_status` (negative: "
                        "killed by that signal)", exit_status="int"),
     K.NODE_RESTARTED: _spec("the launcher started the node again (`fault`, its `restart`-th "

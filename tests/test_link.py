@@ -31,18 +31,22 @@ def model(params: LinkParams | None = None, seed: int = 1, **kw: Any) -> LinkMod
 
 def test_range_cut_exactly_at_r_max() -> None:
     m = model()
-    assert m.deliver("base", "agent", 0, ORIGIN, (20.0, 0.0)) == 0.0  # touching the disk counts
-    assert m.deliver("base", "agent", 0, ORIGIN, (12.0, 16.0)) == 0.0  # 3-4-5, exactly 20
-    assert m.deliver("base", "agent", 0, ORIGIN, (math.nextafter(20.0, math.inf), 0.0)) is None
-    assert m.deliver("base", "agent", 0, (5.0, 5.0), (5.0, 25.000001)) is None
-    assert m.deliver("base", "agent", 0, ORIGIN, ORIGIN) == 0.0
+    assert m.deliver("base", "agent", 0, ORIGIN, (20.0, 0.0),
+            t_send=0.0) == 0.0  # touching the disk counts
+    assert m.deliver("base", "agent", 0, ORIGIN, (12.0, 16.0),
+            t_send=0.0) == 0.0  # 3-4-5, exactly 20
+    assert m.deliver("base", "agent", 0, ORIGIN, (math.nextafter(20.0, math.inf), 0.0),
+            t_send=0.0) is None
+    assert m.deliver("base", "agent", 0, (5.0, 5.0), (5.0, 25.000001), t_send=0.0) is None
+    assert m.deliver("base", "agent", 0, ORIGIN, ORIGIN, t_send=0.0) == 0.0
 
 
 def test_asymmetric_r_max_uses_the_senders_range() -> None:
     m = model(r_max={"base": 30.0, "agent": 10.0})
     far = (25.0, 0.0)
-    assert m.deliver("base", "agent", 0, ORIGIN, far) is not None  # base reaches agent
-    assert m.deliver("agent", "base", 0, far, ORIGIN) is None  # agent does not reach base
+    assert m.deliver("base", "agent", 0, ORIGIN, far, t_send=0.0) is not None  # base reaches agent
+    assert m.deliver("agent", "base", 0, far, ORIGIN,
+            t_send=0.0) is None  # agent does not reach base
 
 
 coord = st.floats(-40.0, 40.0)
@@ -57,7 +61,7 @@ def test_range_agrees_with_radio_graph(nodes: list[tuple[float, float, float]]) 
     for i, (xi, yi, _) in enumerate(nodes):
         for j, (xj, yj, _) in enumerate(nodes):
             if i != j:
-                got = m.deliver(names[i], names[j], 0, (xi, yi), (xj, yj)) is not None
+                got = m.deliver(names[i], names[j], 0, (xi, yi), (xj, yj), t_send=0.0) is not None
                 assert got == bool(g[i, j]), (i, j)
 
 
@@ -73,7 +77,7 @@ def test_range_agrees_with_radio_graph_on_the_circle() -> None:
         rx, ry = sx + r * math.cos(th), sy + r * math.sin(th)
         m = LinkModel(LinkParams(), 0, {"a": r, "b": r})
         g = radio_graph(np.array([[sx, sy], [rx, ry]]), np.array([r, r]))
-        got = m.deliver("a", "b", 0, (sx, sy), (rx, ry)) is not None
+        got = m.deliver("a", "b", 0, (sx, sy), (rx, ry), t_send=0.0) is not None
         assert got == bool(g[0, 1]), (sx, sy, rx, ry, r)
         inside += got
     assert 300 < inside < 1200  # both sides of the circle were exercised
@@ -87,35 +91,36 @@ WALL = (10.0, -5.0, 10.0, 5.0)  # vertical wall at x = 10 [m]
 def test_los_attenuates_only_when_a_wall_cuts_the_line() -> None:
     m = model(LinkParams(los=True, los_factor=0.5), walls=[WALL])
     # 15 m through the wall: beyond 0.5 * 20 m
-    assert m.deliver("base", "agent", 0, ORIGIN, (15.0, 0.0)) is None
+    assert m.deliver("base", "agent", 0, ORIGIN, (15.0, 0.0), t_send=0.0) is None
     # 9.9 m toward the wall at x = 10: the line stops short of it
-    assert m.deliver("base", "agent", 0, ORIGIN, (9.9, 0.0)) is not None
+    assert m.deliver("base", "agent", 0, ORIGIN, (9.9, 0.0), t_send=0.0) is not None
     # 15 m, line passing beside the wall (its bounding box overlaps, the segment does not)
-    assert m.deliver("base", "agent", 0, (0.0, 6.0), (15.0, 6.0)) is not None
+    assert m.deliver("base", "agent", 0, (0.0, 6.0), (15.0, 6.0), t_send=0.0) is not None
     # diagonal past the wall's end
-    assert m.deliver("base", "agent", 0, (0.0, 10.0), (15.0, 6.0)) is not None
+    assert m.deliver("base", "agent", 0, (0.0, 10.0), (15.0, 6.0), t_send=0.0) is not None
     # through the wall but within the attenuated range (<= 10 m)
-    assert m.deliver("base", "agent", 0, (5.0, 0.0), (15.0, 0.0)) is not None
-    assert m.deliver("base", "agent", 0, (5.0, 0.0), (15.0001, 0.0)) is None
+    assert m.deliver("base", "agent", 0, (5.0, 0.0), (15.0, 0.0), t_send=0.0) is not None
+    assert m.deliver("base", "agent", 0, (5.0, 0.0), (15.0001, 0.0), t_send=0.0) is None
     # touching the wall's end counts as cut
-    assert m.deliver("base", "agent", 0, (0.0, 5.0), (15.0, 5.0)) is None
+    assert m.deliver("base", "agent", 0, (0.0, 5.0), (15.0, 5.0), t_send=0.0) is None
     # symmetric in direction
-    assert m.deliver("agent", "base", 0, (15.0, 0.0), ORIGIN) is None
+    assert m.deliver("agent", "base", 0, (15.0, 0.0), ORIGIN, t_send=0.0) is None
 
 
 def test_los_off_ignores_walls_and_several_walls_do_not_compound() -> None:
     assert model(LinkParams(los=False), walls=[WALL]).deliver(
         "base", "agent", 0, ORIGIN, (15.0, 0.0)
-    ) is not None  # fmt: skip
+    , t_send=0.0) is not None  # fmt: skip
     two = model(LinkParams(los=True, los_factor=0.5), walls=[WALL, (12.0, -5.0, 12.0, 5.0)])
-    assert two.deliver("base", "agent", 0, (3.0, 0.0), (13.0, 0.0)) is not None  # 10 m = 0.5 r
-    assert two.deliver("base", "agent", 0, (3.0, 0.0), (14.0, 0.0)) is None
+    assert two.deliver("base", "agent", 0, (3.0, 0.0), (13.0, 0.0),
+            t_send=0.0) is not None  # 10 m = 0.5 r
+    assert two.deliver("base", "agent", 0, (3.0, 0.0), (14.0, 0.0), t_send=0.0) is None
 
 
 def test_los_factor_zero_blocks_everything_behind_a_wall() -> None:
     m = model(LinkParams(los=True, los_factor=0.0), walls=[WALL])
-    assert m.deliver("base", "agent", 0, (9.0, 0.0), (11.0, 0.0)) is None
-    assert m.deliver("base", "agent", 0, (9.0, 0.0), (9.0, 19.0)) is not None
+    assert m.deliver("base", "agent", 0, (9.0, 0.0), (11.0, 0.0), t_send=0.0) is None
+    assert m.deliver("base", "agent", 0, (9.0, 0.0), (9.0, 19.0), t_send=0.0) is not None
 
 
 # -- loss and jitter -------------------------------------------------------------------------
@@ -125,16 +130,18 @@ def test_los_factor_zero_blocks_everything_behind_a_wall() -> None:
 def test_loss_rate_is_close_to_p(p: float) -> None:
     m = model(LinkParams(loss=p), seed=7)
     n = 20_000
-    lost = sum(m.deliver("base", "agent", seq, ORIGIN, (5.0, 0.0)) is None for seq in range(n))
+    lost = sum(m.deliver("base", "agent", seq, ORIGIN, (5.0, 0.0),
+            t_send=0.0) is None for seq in range(n))
     sigma = math.sqrt(p * (1 - p) / n)
     assert abs(lost / n - p) < 4 * sigma
 
 
 def test_losses_are_independent_between_directions_and_receivers() -> None:
     m = model(LinkParams(loss=0.5), seed=3)
-    ab = [m.deliver("base", "agent", s, ORIGIN, ORIGIN) is None for s in range(2000)]
-    ba = [m.deliver("agent", "base", s, ORIGIN, ORIGIN) is None for s in range(2000)]
-    ac = [m.deliver("base", "antenna-1", s, ORIGIN, ORIGIN) is None for s in range(2000)]
+    ab = [m.deliver("base", "agent", s, ORIGIN, ORIGIN, t_send=0.0) is None for s in range(2000)]
+    ba = [m.deliver("agent", "base", s, ORIGIN, ORIGIN, t_send=0.0) is None for s in range(2000)]
+    ac = [m.deliver("base", "antenna-1", s, ORIGIN, ORIGIN,
+            t_send=0.0) is None for s in range(2000)]
     for other in (ba, ac):
         agree = sum(x == y for x, y in zip(ab, other, strict=True)) / 2000
         assert 0.45 < agree < 0.55
@@ -142,7 +149,7 @@ def test_losses_are_independent_between_directions_and_receivers() -> None:
 
 def delays(params: LinkParams, n: int = 5000) -> list[float]:
     m = model(params, seed=11)
-    out = [m.deliver("antenna-1", "antenna-2", s, ORIGIN, (1.0, 1.0)) for s in range(n)]
+    out = [m.deliver("antenna-1", "antenna-2", s, ORIGIN, (1.0, 1.0), t_send=0.0) for s in range(n)]
     assert all(d is not None for d in out)
     return [d for d in out if d is not None]
 
@@ -174,7 +181,7 @@ def test_normal_jitter_is_half_normal_and_never_negative() -> None:
 
 def test_delay_with_loss_and_jitter_uses_independent_draws() -> None:
     m = model(LinkParams(tc=0.1, jitter=0.1, loss=0.5), seed=5)
-    kept = [m.deliver("base", "agent", s, ORIGIN, ORIGIN) for s in range(4000)]
+    kept = [m.deliver("base", "agent", s, ORIGIN, ORIGIN, t_send=0.0) for s in range(4000)]
     d = [x for x in kept if x is not None]
     # were jitter and loss the same draw, kept delays would all come from one half
     assert min(d) < 0.11 and max(d) > 0.19
@@ -188,27 +195,28 @@ def test_fate_is_independent_of_call_order_and_instance() -> None:
     links = [(a, b) for a in NAMES for b in NAMES if a != b]
     calls = [(a, b, s) for a, b in links for s in range(200)]
     first = model(params, seed=42)
-    expected = {c: first.deliver(c[0], c[1], c[2], ORIGIN, (3.0, 4.0)) for c in calls}
+    expected = {c: first.deliver(c[0], c[1], c[2], ORIGIN, (3.0, 4.0), t_send=0.0) for c in calls}
     shuffled = calls[:]
     random.Random(0).shuffle(shuffled)
     second = model(params, seed=42)
     for c in shuffled:
-        assert second.deliver(c[0], c[1], c[2], ORIGIN, (3.0, 4.0)) == expected[c]
+        assert second.deliver(c[0], c[1], c[2], ORIGIN, (3.0, 4.0), t_send=0.0) == expected[c]
     # and repeated calls do not advance any hidden state
-    assert first.deliver("base", "agent", 5, ORIGIN, (3.0, 4.0)) == expected[("base", "agent", 5)]
+    assert first.deliver("base", "agent", 5, ORIGIN, (3.0, 4.0),
+            t_send=0.0) == expected[("base", "agent", 5)]
 
 
 def test_seed_changes_the_draws() -> None:
     a = model(LinkParams(jitter=1.0), seed=1)
     b = model(LinkParams(jitter=1.0), seed=2)
     same = sum(
-        a.deliver("base", "agent", s, ORIGIN, ORIGIN)
-        == b.deliver("base", "agent", s, ORIGIN, ORIGIN)
+        a.deliver("base", "agent", s, ORIGIN, ORIGIN, t_send=0.0)
+        == b.deliver("base", "agent", s, ORIGIN, ORIGIN, t_send=0.0)
         for s in range(100)
     )
     assert same == 0
     neg = model(LinkParams(jitter=1.0), seed=-1)  # negative seeds are fine (two's complement)
-    assert neg.deliver("base", "agent", 0, ORIGIN, ORIGIN) is not None
+    assert neg.deliver("base", "agent", 0, ORIGIN, ORIGIN, t_send=0.0) is not None
 
 
 def test_draws_follow_the_documented_derivation() -> None:
@@ -226,7 +234,7 @@ def test_draws_follow_the_documented_derivation() -> None:
     assert all(0.0 <= x < 1.0 for x in u)
     # the same derivation gives the jitter
     j = model(LinkParams(tc=0.25, jitter=0.5), seed=seed)
-    assert j.deliver(src, dst, seq, ORIGIN, ORIGIN) == 0.25 + 0.5 * u[1]
+    assert j.deliver(src, dst, seq, ORIGIN, ORIGIN, t_send=0.0) == 0.25 + 0.5 * u[1]
 
 
 def test_names_are_length_prefixed_in_the_key() -> None:
@@ -241,25 +249,26 @@ def test_names_are_length_prefixed_in_the_key() -> None:
 def test_per_link_override_is_directional() -> None:
     slow = LinkParams(tc=0.5)
     m = model(LinkParams(tc=0.01), overrides={("antenna-1", "antenna-2"): slow})
-    assert m.deliver("antenna-1", "antenna-2", 0, ORIGIN, ORIGIN) == 0.5
-    assert m.deliver("antenna-2", "antenna-1", 0, ORIGIN, ORIGIN) == 0.01
-    assert m.deliver("base", "antenna-2", 0, ORIGIN, ORIGIN) == 0.01
+    assert m.deliver("antenna-1", "antenna-2", 0, ORIGIN, ORIGIN, t_send=0.0) == 0.5
+    assert m.deliver("antenna-2", "antenna-1", 0, ORIGIN, ORIGIN, t_send=0.0) == 0.01
+    assert m.deliver("base", "antenna-2", 0, ORIGIN, ORIGIN, t_send=0.0) == 0.01
     assert m.params_for("antenna-1", "antenna-2") is slow
     assert m.params_for("base", "agent") == LinkParams(tc=0.01)
 
 
 def test_override_can_switch_los_on_for_one_link() -> None:
     m = model(overrides={("base", "agent"): LinkParams(los=True)}, walls=[WALL])
-    assert m.deliver("base", "agent", 0, ORIGIN, (15.0, 0.0)) is None
-    assert m.deliver("agent", "base", 0, (15.0, 0.0), ORIGIN) is not None
+    assert m.deliver("base", "agent", 0, ORIGIN, (15.0, 0.0), t_send=0.0) is None
+    assert m.deliver("agent", "base", 0, (15.0, 0.0), ORIGIN, t_send=0.0) is not None
     assert m.in_range("agent", "base", (15.0, 0.0), ORIGIN)
 
 
 def test_lossy_override() -> None:
     m = model(overrides={("base", "agent"): LinkParams(loss=0.999)})
-    lost = sum(m.deliver("base", "agent", s, ORIGIN, ORIGIN) is None for s in range(1000))
+    lost = sum(m.deliver("base", "agent", s, ORIGIN, ORIGIN,
+            t_send=0.0) is None for s in range(1000))
     assert lost > 990
-    assert all(m.deliver("agent", "base", s, ORIGIN, ORIGIN) == 0.0 for s in range(100))
+    assert all(m.deliver("agent", "base", s, ORIGIN, ORIGIN, t_send=0.0) == 0.0 for s in range(100))
 
 
 # -- validation ------------------------------------------------------------------------------
@@ -315,15 +324,15 @@ def test_model_validation(kw: dict[str, Any], fragment: str) -> None:
 def test_deliver_raises_on_local_bugs() -> None:
     m = model()
     with pytest.raises(ValueError, match="unknown node 'mallory'"):
-        m.deliver("mallory", "base", 0, ORIGIN, ORIGIN)
+        m.deliver("mallory", "base", 0, ORIGIN, ORIGIN, t_send=0.0)
     with pytest.raises(ValueError, match="unknown node 'mallory'"):
-        m.deliver("base", "mallory", 0, ORIGIN, ORIGIN)
+        m.deliver("base", "mallory", 0, ORIGIN, ORIGIN, t_send=0.0)
     with pytest.raises(ValueError, match="seq"):
-        m.deliver("base", "agent", -1, ORIGIN, ORIGIN)
+        m.deliver("base", "agent", -1, ORIGIN, ORIGIN, t_send=0.0)
     with pytest.raises(ValueError, match="seq"):
-        m.deliver("base", "agent", True, ORIGIN, ORIGIN)
+        m.deliver("base", "agent", True, ORIGIN, ORIGIN, t_send=0.0)
     with pytest.raises(ValueError, match="NaN"):
-        m.deliver("base", "agent", 0, (float("nan"), 0.0), ORIGIN)
+        m.deliver("base", "agent", 0, (float("nan"), 0.0), ORIGIN, t_send=0.0)
     with pytest.raises(ValueError, match="unknown node"):
         m.r_max("mallory")
     assert m.r_max("base") == 20.0

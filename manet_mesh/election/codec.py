@@ -147,6 +147,25 @@ def peek_src_seq(buf: bytes) -> tuple[str, int] | None:
     return (src, seq) if type(src) is str and type(seq) is int and seq >= 0 else None
 
 
+def peek_head(buf: bytes) -> tuple[str, int, float] | None:
+    """As peek_src_seq, with the envelope's t_send [s] (the link model's windows need it);
+    None when any of the three is not there or t_send is not a finite number."""
+    if len(buf) > MAX_MESSAGE_BYTES:
+        return None
+    try:
+        env = msgpack.unpackb(buf, raw=False, max_bin_len=0, max_ext_len=0)
+    except Exception:  # garbage: the full decode names what is wrong
+        return None
+    if type(env) is not dict:
+        return None
+    src, seq, t = env.get("src"), env.get("seq"), env.get("t_send")
+    if type(src) is not str or type(seq) is not int or seq < 0:
+        return None
+    if not isinstance(t, int | float) or isinstance(t, bool) or not math.isfinite(t):
+        return None
+    return src, seq, float(t)
+
+
 def decode_election(buf: bytes, roster: Collection[str]) -> Elect | Reject:
     """Bytes received on an election key -> Elect, or a Reject naming what was wrong."""
     if len(buf) > MAX_MESSAGE_BYTES:

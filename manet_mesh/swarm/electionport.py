@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Literal
 
 from manet_mesh.control.policy import Heard
-from manet_mesh.election.codec import Elect, decode_election, peek_src_seq
+from manet_mesh.election.codec import Elect, decode_election, peek_head
 from manet_mesh.election.messages import Committed, ElectionParams, Output
 from manet_mesh.election.messages import Heard as ElectionHeard
 from manet_mesh.election.protocol import ElectionNode
@@ -150,7 +150,8 @@ class ElectionPort:
             if self.lockstep:
                 sender = self.tick_poses.get(e.src)
                 if sender is None or self.link.deliver(
-                        e.src, self.name, e.seq, sender, self.tick_pos) is None:
+                        e.src, self.name, e.seq, sender, self.tick_pos,
+                        t_send=e.t_send) is None:
                     continue
             self.carry_out(self.node.on_message(e.msg, now), now)
 
@@ -207,12 +208,13 @@ class ElectionPort:
         never heard, so it is not decoded (most of a chain is out of any one node's range)."""
         delay: float | None = None
         if not self.lockstep:
-            head = peek_src_seq(payload)
+            head = peek_head(payload)
             if head is not None and head[0] == key_src and head[0] in self.roster \
                     and head[0] != self.name:
                 if sender_pos is None:  # no pose yet: the sender cannot be placed
                     return
-                delay = self.link.deliver(head[0], self.name, head[1], sender_pos, own_pos)
+                delay = self.link.deliver(head[0], self.name, head[1], sender_pos, own_pos,
+                                          t_send=head[2])
                 if delay is None:
                     return
         e = decode_election(payload, self.roster)
@@ -228,6 +230,12 @@ class ElectionPort:
         if stale is not None:
             self.reject(stale.reason, e.src)
             return
+        # --duplicate: the copy meets the filter right behind the original (not in lockstep,
+        # where when a message is taken from the transport is not deterministic)
+        if not self.lockstep and self.link.duplicated(e.src, self.name, e.seq):
+            copy = self.filter.accept(e)  # type: ignore[arg-type]
+            if copy is not None:
+                self.reject(copy.reason, e.src)
         if self.lockstep:
             heapq.heappush(self.pending, (e.t_send, 0, self.order(), e))
             if e.t_send <= self.ticked_t + 1e-9:  # this node has ticked that step
@@ -236,7 +244,8 @@ class ElectionPort:
         if sender_pos is None:  # no pose yet: we cannot place the sender, the radio drops it
             return
         if delay is None:
-            delay = self.link.deliver(e.src, self.name, e.seq, sender_pos, own_pos)
+            delay = self.link.deliver(e.src, self.name, e.seq, sender_pos, own_pos,
+                                      t_send=e.t_send)
         if delay is None:
             return
         due = (e.t_send + delay, 0)

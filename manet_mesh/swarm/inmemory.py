@@ -28,10 +28,11 @@ from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.clocks import RealtimeStepper, SelfKillError
 from manet_mesh.swarm.coordinator import Coordinator
-from manet_mesh.swarm.faults import Fault, parse_fault
+from manet_mesh.swarm.faults import Fault
 from manet_mesh.swarm.grants import Grant
 from manet_mesh.swarm.memory import MemoryBus
 from manet_mesh.swarm.options import resolve
+from manet_mesh.swarm.plan import run_faults
 from manet_mesh.swarm.process import NodeConfig, NodeProcess
 from manet_mesh.swarm.virtual import VirtualAgenda, barrier_phases, canonical, min_link_delay
 
@@ -228,9 +229,11 @@ class InMemorySwarm:
                  "fields": {"exit_status": -9}} for n in self.killed]
 
     def _faults(self) -> list[Fault]:
-        """The run's --kill and --pause, for the coordinator (validated by plan_launch)."""
-        return [parse_fault("kill", k) for k in self.opts.kill] + [
-            parse_fault("pause", p) for p in self.opts.pause]
+        """The run's faults (flags, --faults, --nemesis; validated by plan_launch), for the
+        coordinator, which takes the kills and pauses (link faults are the link model's)."""
+        sc = self.scenario
+        return list(run_faults(self.opts, self.names, self.opts.duration
+                               if self.opts.duration is not None else sc.duration))
 
     def _take(self, name: str) -> list[Any]:
         tr = self.bus.members.get(name)

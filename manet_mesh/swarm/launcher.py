@@ -105,7 +105,11 @@ class Launcher:
             json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
                        "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
                        "scenario_source": self.sc.source, "seed": self.sc.seed,
-                       "options": to_json(self.opts), "t0_wall": t0}, fh, indent=2)
+                       "options": to_json(self.opts), "t0_wall": t0,
+                       "faults": [f.spec() for f in self.plan.faults]}, fh, indent=2)
+        if self.opts.nemesis is not None:  # the drawn schedule, also in run.json "faults"
+            for f in self.plan.faults:
+                print(f"launch: fault {f.spec()}", file=sys.stderr)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
         for spec in self.sc.nodes:
@@ -331,9 +335,9 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
     from manet_mesh.swarm.vthost import CoordinatorHost
 
     names = [n.name for n in la.sc.nodes]
-    # the lookahead is the smallest delay of any radio message: the run's T_c (no per-link
-    # overrides are set from the command line; a degraded link must lower it)
-    with (CoordinatorHost(la.run_id, la.hub, names, plan.faults, lookahead=la.opts.tc,
+    # the lookahead is the smallest delay of any radio message: the run's T_c, or less in a
+    # degrade window (LinkModel.min_delay)
+    with (CoordinatorHost(la.run_id, la.hub, names, plan.faults, lookahead=plan.lookahead,
                           step=la.sc.T,
                           barriers=barrier_phases(names, la.sc.T, la.opts.phases)) as host,
           Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress) as mon):

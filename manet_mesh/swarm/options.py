@@ -98,6 +98,37 @@ class RunOptions:
     pause: tuple[str, ...] = opt((), Spec(
         "SIGSTOP node NAME at sim time T, SIGCONT D sim seconds later (repeatable)",
         unit="sim s", metavar="NAME@T+D", clocks=("realtime", "virtual"), scope=("launch",)))
+    partition: tuple[str, ...] = opt((), Spec(
+        "drop every message between the groups sent in [T, T+D): names split by ',', groups "
+        "by '|', '*' = every other node (repeatable; docs/faults.md)", unit="sim s",
+        metavar="A,B|C,D@T+D"))
+    degrade: tuple[str, ...] = opt((), Spec(
+        "worse radio on LINKS ('*', A-B, A>B or NAME, split by ',') for messages sent in "
+        "[T, T+D): the given tc [s], jitter [s], loss replace the link's (repeatable; quote "
+        "it)", unit="sim s", metavar="'LINKS@T+D tc=S jitter=S loss=P'"))
+    faults: str | None = opt(None, Spec(
+        "a schedule file of faults (TOML, docs/faults.md), added to the fault flags",
+        metavar="FILE.toml"))
+    nemesis: str | None = opt(None, Spec(
+        "random faults, seeded: kinds=kill+pause+partition,interval=S,target=one|minority|"
+        "majority,seed=N[,duration=S,start=S] (docs/faults.md)", metavar="SPEC"))
+    burst_p: float = opt(0.0, Spec(
+        "Gilbert-Elliott burst loss: P(good -> bad) per message and directed link (0: off)",
+        unit="1", lo=0.0, hi=1.0))
+    burst_r: float = opt(0.25, Spec("burst loss: P(bad -> good) per message", unit="1",
+                                    lo=0.0, lo_open=True, hi=1.0))
+    burst_loss: float = opt(1.0, Spec("burst loss: drop probability in the bad state",
+                                      unit="1", lo=0.0, hi=1.0))
+    burst_loss_good: float = opt(0.0, Spec("burst loss: drop probability in the good state",
+                                           unit="1", lo=0.0, hi=1.0))
+    reorder: float = opt(0.0, Spec(
+        "share of delivered messages held back by an extra U[0, --reorder-delay] so that "
+        "later ones overtake them", unit="1", lo=0.0, hi=1.0))
+    reorder_delay: float = opt(0.5, Spec("largest extra delay of a reordered message",
+                                         unit="s", lo=0.0))
+    duplicate: float = opt(0.0, Spec(
+        "share of messages that reach the receiver twice (its sequence filter drops the copy)",
+        unit="1", lo=0.0, hi=1.0, hi_open=True))
     progress: Progress = opt("auto", Spec(
         "live progress: a bar, one line every few seconds, or none; auto = bar on a "
         "terminal, lines otherwise", choices=("auto", "bar", "lines", "none"),
@@ -105,7 +136,11 @@ class RunOptions:
 
     def link(self) -> LinkParams:
         return LinkParams(tc=self.tc, jitter=self.jitter, jitter_kind=self.jitter_kind,
-                          loss=self.loss, los=self.los, los_factor=self.los_factor)
+                          loss=self.loss, los=self.los, los_factor=self.los_factor,
+                          burst_p=self.burst_p, burst_r=self.burst_r,
+                          burst_loss=self.burst_loss, burst_loss_good=self.burst_loss_good,
+                          reorder=self.reorder, reorder_delay=self.reorder_delay,
+                          duplicate=self.duplicate)
 
 
 class OptionError(ValueError):

@@ -9,13 +9,15 @@ printed: the caller decides where they go.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from manet_mesh.initial import initial_positions
-from manet_mesh.scenario import Scenario
-from manet_mesh.swarm.faults import Fault, parse_fault, validate
+from manet_mesh.network.link import LinkModel
+from manet_mesh.scenario import Scenario, ScenarioError
+from manet_mesh.swarm.faults import Fault, link_windows, parse_fault, validate
 from manet_mesh.swarm.options import OptionError, RunOptions, not_applying, resolve
 from manet_mesh.swarm.restart import Restart, parse_restart, validate_restarts
 
@@ -33,6 +35,71 @@ class LaunchPlan:
         o = self.options
         return o.duration if o.duration is not None else self.scenario.duration
 
+    @property
+    def lookahead(self) -> float:
+        """[s] the virtual clock's lookahead: the smallest delay any radio message of this
+        run can have, degrade windows included."""
+        return link_model(self.scenario, self.options, self.faults).min_delay()
+
+
+def run_faults(opts: RunOptions, names: Sequence[str], duration: float) -> tuple[Fault, ...]:
+    """Every fault of the run, in one list: the flags, then the --faults file's entries, then
+    the --nemesis draw (each node computes the same list from the same options).  Parsing
+    errors raise ValueError (ScenarioError for the file), naming the flag or the entry."""
+    from manet_mesh.swarm.faultfile import load_fault_file
+    from manet_mesh.swarm.nemesis import draw, parse_nemesis
+
+    faults = [parse_fault("kill", k) for k in opts.kill]
+    faults += [parse_fault("pause", p) for p in opts.pause]
+    faults += [parse_fault("partition", p) for p in opts.partition]
+    faults += [parse_fault("degrade", d) for d in opts.degrade]
+    if opts.faults is not None:
+        faults += load_fault_file(opts.faults, names, duration)
+    if opts.nemesis is not None:
+        faults += draw(parse_nemesis(opts.nemesis), names, duration)
+    return tuple(faults)
+
+
+def link_model(sc: Scenario, opts: RunOptions, faults: Sequence[Fault]) -> LinkModel:
+    """The run's radio: its options, the scenario's ranges and walls, the link faults."""
+    names = [n.name for n in sc.nodes]
+    partitions, degrades = link_windows(faults, names)
+    return LinkModel(opts.link(), sc.seed, {n.name: n.r_max for n in sc.nodes}, sc.obstacles,
+                     partitions=partitions, degrades=degrades)
+
+
+def check_clock(faults: Sequence[Fault], opts: RunOptions, T: float) -> None:
+    """Refuse the link faults and link options a clock cannot carry out (OptionError)."""
+    if opts.clock == "lockstep" and opts.nemesis is not None:
+        from manet_mesh.swarm.nemesis import parse_nemesis
+
+        kinds = parse_nemesis(opts.nemesis).kinds
+        if "pause" in kinds:
+            raise OptionError(f"--nemesis {opts.nemesis}: kinds=pause needs --clock realtime "
+                              "or virtual (in lockstep every node waits for the paused one)")
+        if "partition" in kinds and opts.chain == "election":
+            raise OptionError(f"--nemesis {opts.nemesis}: kinds=partition needs --clock "
+                              "virtual or realtime, or --chain supervisor, in lockstep (a "
+                              "lockstep election round needs every message)")
+    if opts.clock != "lockstep" or opts.chain != "election":
+        return
+    why = ("a lockstep election runs each round within one step, so every message it sends "
+           "must arrive within the step; use --clock virtual or realtime, or --chain "
+           "supervisor")
+    if opts.burst_p > 0:
+        raise OptionError(f"--burst-p {opts.burst_p:g} with --clock lockstep --chain "
+                          f"election: burst loss drops messages; {why}")
+    for f in faults:
+        if f.kind == "partition":
+            raise OptionError(f"{f.label()}: a partition drops messages; {why}")
+        if f.kind == "degrade":
+            lk = opts.link()
+            tc = lk.tc if f.tc is None else f.tc
+            jitter = lk.jitter if f.jitter is None else f.jitter
+            if (f.loss or 0.0) > 0 or tc + jitter >= T:
+                raise OptionError(f"{f.label()}: needs loss 0 and tc + jitter < T = {T:g} s "
+                                  f"in lockstep with the election; {why}")
+
 
 def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
     """The run of `scenario` under the options (default < layers in order), or OptionError."""
@@ -45,6 +112,8 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
         warnings.append(slow)
     given = [k for layer in layers for k in layer]
     warnings += not_applying(opts, sorted(set(given)))
+    if opts.faults is not None:  # the nodes read it too, maybe from another directory
+        opts = replace(opts, faults=str(Path(opts.faults).resolve()))
     if opts.chain == "election" and opts.clock == "lockstep" and (link.loss > 0 or slow):
         raise OptionError(
             "--chain election with --clock lockstep runs each round within one step: it "
@@ -53,11 +122,13 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
     initial_positions(sc)  # an impossible start raises InitialisationError
     duration = opts.duration if opts.duration is not None else sc.duration
     try:
-        faults = tuple([parse_fault("kill", k) for k in opts.kill]
-                       + [parse_fault("pause", k) for k in opts.pause])
+        faults = run_faults(opts, [n.name for n in sc.nodes], duration)
         validate(faults, [n.name for n in sc.nodes], clock=opts.clock, duration=duration)
+    except ScenarioError:
+        raise  # a bad --faults file: named by file and entry, like a scenario
     except ValueError as exc:
         raise OptionError(str(exc)) from None
+    check_clock(faults, opts, sc.T)
     try:
         restarts = tuple(parse_restart(r) for r in opts.restart)
         validate_restarts(restarts, faults, [n.name for n in sc.nodes], clock=opts.clock,

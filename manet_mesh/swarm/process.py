@@ -33,8 +33,7 @@ import numpy as np
 
 from manet_mesh.control.policy import Tuning
 from manet_mesh.initial import initial_positions
-from manet_mesh.network.link import LinkModel
-from manet_mesh.network.radio import bridge_holds
+from manet_mesh.network.radio import bidirectional, bridge_holds, radio_graph
 from manet_mesh.node import ChainView, Node
 from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
@@ -42,9 +41,10 @@ from manet_mesh.supervisor import Supervisor
 from manet_mesh.swarm.bus import Inbound, NodeTransport, stable_incarnation
 from manet_mesh.swarm.clocks import SystemWall, Wall, run_lockstep, run_realtime
 from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
-from manet_mesh.swarm.faults import parse_fault
+from manet_mesh.swarm.faults import Fault, link_boundaries
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
+from manet_mesh.swarm.plan import link_model, run_faults
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
@@ -75,8 +75,16 @@ class NodeConfig:
         outside would land wherever the launcher's view of the swarm happens to be)."""
         if self.options.clock != "lockstep":
             return None
-        kills = (parse_fault("kill", k) for k in self.options.kill)
-        return min((f.at for f in kills if f.node == self.name), default=None)
+        return min((f.at for f in self.faults if f.kind == "kill" and f.node == self.name),
+                   default=None)
+
+    @property
+    def faults(self) -> tuple[Fault, ...]:
+        """Every fault of the run (flags, --faults file, --nemesis), as the launcher planned
+        them: the same options give the same list in every process."""
+        o, sc = self.options, self.scenario
+        return run_faults(o, [n.name for n in sc.nodes],
+                          o.duration if o.duration is not None else sc.duration)
 
 
 def _die_with_parent() -> None:
@@ -108,8 +116,11 @@ class NodeProcess:
         here = cfg.start_pos or (float(start[self.index, 0]), float(start[self.index, 1]))
         self.node = Node(self.index, sc, here, Tuning())
         self.is_base = self.index == 0
-        r_max = {n.name: n.r_max for n in sc.nodes}
-        self.link = LinkModel(self.opts.link(), sc.seed, r_max, sc.obstacles)
+        self.faults = cfg.faults
+        self.link = link_model(sc, self.opts, self.faults)
+        # the base records the link faults' windows (nobody else carries them out: every
+        # receiver's link model applies them by t_send), at their exact times
+        self.link_events = link_boundaries(self.faults) if self.is_base else []
         self.outbox = Outbox(transport, log, start_number=cfg.restart)
         self.seq_filter = SeqFilter()
         self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
@@ -156,10 +167,10 @@ class NodeProcess:
         return self._order
 
     # -- inbound ---------------------------------------------------------------------------
-    def reject(self, reason: str, src: str | None) -> None:
+    def reject(self, reason: str, src: str | None, t: float | None = None) -> None:
         self.rejects += 1
         if self.rejects <= MAX_LOGGED_REJECTS:
-            self.log.event(self.node_t(), self.cfg.name, "malformed_message",
+            self.log.event(self.node_t() if t is None else t, self.cfg.name, "malformed_message",
                            f"from {src or '?'}: {reason}", src=src or "?", reason=reason)
 
     def handle(self, item: Inbound, sent_key: tuple[float, int] | None = None) -> None:
@@ -198,6 +209,8 @@ class NodeProcess:
         if stale is not None:
             self.reject(stale.reason, msg.src)
             return
+        if self.link.duplicated(msg.src, self.cfg.name, msg.seq):
+            self.duplicate(msg)
         if isinstance(msg, Pose):
             self.latest[msg.src] = msg
             if self.lockstep:  # kept by step until the barrier of that step
@@ -273,15 +286,21 @@ class NodeProcess:
         if name in self.incarnations:
             self.live[name] = self.incarnations[name]
 
+    def duplicate(self, msg: Pose | ChainMsg | Bye) -> None:
+        """The radio delivered `msg` twice (--duplicate): the copy, right behind the original,
+        meets the sequence filter, which drops it as a duplicate seq and counts it.  Logged at
+        t_send in lockstep (when a message is taken from the transport is not deterministic
+        there), else when it is handled."""
+        copy = self.seq_filter.accept(msg)
+        if copy is not None:
+            self.reject(copy.reason, msg.src, msg.t_send if self.lockstep else None)
+
     def schedule(self, pose: Pose, x: float, y: float) -> None:
         """Link model on receipt: drop, or queue for release (sim time, or lockstep step)."""
-        delay = self.link.deliver(pose.src, self.cfg.name, pose.seq, pose.pos, (x, y))
-        if delay is not None:
-            why = "in range"
-        elif self.link.in_range(pose.src, self.cfg.name, pose.pos, (x, y)):
-            why = "lost"
-        else:
-            why = "out of range"
+        delay = self.link.deliver(pose.src, self.cfg.name, pose.seq, pose.pos, (x, y),
+                                  t_send=pose.t_send)
+        why = "in range" if delay is not None else self.link.why_not(
+            pose.src, self.cfg.name, pose.pos, (x, y), pose.t_send)
         self.log.rx(self.node_t(), pose.src, "pose", pose.seq, pose.t_send,
                     delay is not None, why, delay)
         if delay is None:
@@ -369,6 +388,17 @@ class NodeProcess:
     # -- the step methods the clocks drive -------------------------------------------------
     def begin_step(self, t: float) -> None:
         self.t = t
+        if self.link_events:
+            self.log_link_faults(t)
+
+    def log_link_faults(self, now: float) -> None:
+        """Base: the starts and heals of link faults due by `now` [sim s], each at its own
+        time (the first step at or after it logs it)."""
+        while self.link_events and self.link_events[0][0] <= now + 1e-9:
+            t, kind, f = self.link_events.pop(0)
+            what = "starts" if kind == "fault_injected" else "heals"
+            self.log.event(t, self.cfg.name, kind, f"{f.spec()}: {what} (link model, by "
+                           "t_send)", fault=f.spec(), nodes=list(f.nodes(self.names)))
 
     def take_poses(self, step: int) -> dict[str, Pose]:
         """Lockstep: the poses of `step`, once its barrier is passed."""
@@ -414,7 +444,14 @@ class NodeProcess:
                         poses[n].pos if n in poses else (math.nan, math.nan)
                         for n in self.names], dtype=np.float64)
         members = tuple(i for i in range(1, len(self.names) - 1) if self.names[i] in poses)
-        ok = bridge_holds(pos, self.sup.r_max)
+        cuts = self.link.cut_links(t) if self.link.partitions else []
+        if cuts:  # eq. 13 on the radio graph without the links a partition cuts
+            g = radio_graph(pos, self.sup.r_max)
+            for a, b in cuts:
+                g[self.names.index(a), self.names.index(b)] = False
+            ok = bidirectional(g, 0, g.shape[0] - 1)
+        else:
+            ok = bridge_holds(pos, self.sup.r_max)
         if ok != self.connected:
             self.log.event(t, "agent", "reconnected" if ok else "disconnected",
                            "bridge base <-> agent (eq. 13) " + ("restored" if ok else "lost"))
@@ -534,6 +571,12 @@ class NodeProcess:
         if self.finished:
             return
         self.finished = True
+        for t, kind, f in self.link_events:  # the run ended first
+            if kind == "fault_injected":
+                self.log.event(self.node_t(), self.cfg.name, "fault_not_injected",
+                               f"{f.spec()}: the run ended at {self.node_t():g} s, before "
+                               f"{t:g} s", fault=f.spec())
+        self.link_events = []
         with contextlib.suppress(Exception):
             self.outbox.send(Bye(self.cfg.name, 0, self.node_t(), "end of run"))
         if self.rejects:

@@ -74,8 +74,9 @@ def barrier_phases(names: Sequence[str], T: float, phases: str) -> list[tuple[fl
 
 
 def min_link_delay(link: Any) -> float:
-    """The smallest delay any message can have on this radio [s] (jitter is >= 0)."""
-    return float(min([link.params.tc] + [p.tc for p in link.overrides.values()]))
+    """The smallest delay any message can have on this radio [s] (jitter and reordering only
+    add; degrade windows and per-link overrides included: LinkModel.min_delay)."""
+    return float(link.min_delay())
 
 
 class VirtualAgenda:
@@ -151,6 +152,8 @@ class VirtualAgenda:
             return self._done(g, key, False)
         if name in g.paused:  # frozen: nothing is read, nothing runs
             self.held += tagged
+            if not self.paused:
+                self._pause_event(t, "fault_injected")
             self.paused = True
             return self._done(g, key, False)
         items = self.held + tagged
@@ -241,8 +244,26 @@ class VirtualAgenda:
         if self.k > self.last_step:
             self._finish()
 
+    def _pause_event(self, t: float, kind: str) -> None:
+        """A pause of this node starts or ends at t [s]: logged by the node itself, at the
+        coordinator's key (the frozen node writes nothing else meanwhile)."""
+        proc = self.proc
+        mine = [f for f in proc.faults if f.kind == "pause" and f.node == proc.cfg.name]
+        if kind == "fault_injected":  # the pause in force at t
+            now = [f for f in mine if f.at <= t + 1e-9 < f.end]
+        else:  # the latest one over by t
+            now = sorted((f for f in mine if f.end <= t + 1e-9), key=lambda f: f.end)[-1:]
+        if not now:
+            return
+        f = now[0]
+        what = "frozen" if kind == "fault_injected" else "resumed"
+        proc.log.event(t, proc.cfg.name, kind, f"{f.spec()}: {what} at the coordinator's key "
+                       f"({t:g} s)", fault=f.spec(), signal="SIGSTOP" if kind ==
+                       "fault_injected" else "SIGCONT")
+
     def _resume(self, t: float) -> None:
         """After a pause: the steps that fell in it are logged held still, not replayed."""
+        self._pause_event(t, "fault_ended")
         self.paused = False
         first = self.k
         while self.k <= self.last_step and self.step_key() < (t, 0):
