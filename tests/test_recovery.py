@@ -178,6 +178,37 @@ def test_a_restart_ends_the_kill_and_the_node_rejoins(tmp_path: Path) -> None:
     assert restart["kind"] == "restart" and restart["start_s"] == restart["end_s"] == 6.0
 
 
+def test_launch_restart_events_end_the_kill(tmp_path: Path) -> None:
+    """`launch --restart` of a killed node logs a fault_ended naming the kill (signal
+    respawn) and a node_restarted; either alone ends the kill's window."""
+    pos = positions(40)
+    pos[10:20, 2] = np.nan
+    chains = [(0.0, ALL, "antenna-3"), (4.5, WITHOUT_2, "antenna-3"), (8.1, ALL, "antenna-3")]
+    restarted = (6.0, "antenna-2", "node_restarted",
+                 {"fault": "--restart antenna-2@6", "restart": 1, "pid": 4242})
+    ended = (6.0, "antenna-2", "fault_ended",
+             {"fault": "--kill antenna-2@3", "signal": "respawn", "sent": True})
+    for name, extra in (("both", [ended, restarted]), ("restarted", [restarted])):
+        run = write(tmp_path / name, pos, [kill(3.0), lost(3.0, "base"), *extra], chains=chains)
+        [r] = recovery(run)
+        assert (r["kind"], r["end_s"], r["ended"]) == ("kill", 6.0, True), name
+        assert r["rejoin_s"] == pytest.approx(2.1), name
+
+
+def test_a_link_fault_names_its_nodes(tmp_path: Path) -> None:
+    from manet_mesh.events import SPECS, EventKind
+
+    if SPECS[EventKind.FAULT_INJECTED].field_spec("nodes") is None:
+        pytest.skip("this version's fault_injected has no `nodes` field")
+    spec = "--degrade antenna-1,antenna-2@3+2 loss=0.5"
+    nodes = {"fault": spec, "nodes": ["antenna-1", "antenna-2"]}
+    run = write(tmp_path, positions(30), [(3.0, "base", "fault_injected", nodes),
+                                          (5.0, "base", "fault_ended", nodes)])
+    [w] = fault_timeline(run).windows
+    assert (w.kind, w.targets, w.end, w.removes) == ("degrade", ("antenna-1", "antenna-2"),
+                                                     5.0, False)
+
+
 def test_losses_faults_not_sent_and_faults_only_in_run_json(tmp_path: Path) -> None:
     pos = positions(40)
     pos[13:, 3] = np.nan

@@ -12,11 +12,12 @@ has none: SIGKILL kill, SIGSTOP pause).  Its window is [start, end]:
 
 - start: the `fault_injected` time [s];
 - end: the matching `fault_ended` (same `fault` text, else the next one of that kind for
-  that node); a kill (or a node loss) without one lasts until a `restart` fault naming that
-  node, else to the end of the run; any other fault without an end lasts to the end of the
-  run, except a `restart`, which is an instant (start = end) when nothing ends it.
-- targets: the event's node plus every node of the scenario named in the fault text
-  (`*` names every node);
+  that node; `launch --restart` logs one naming the kill it heals); a kill (or a node loss)
+  without one lasts until a `restart` fault or a `node_restarted` event of that node, else
+  to the end of the run; any other fault without an end lasts to the end of the run, except
+  a `restart`, which is an instant (start = end) when nothing ends it.
+- targets: the nodes its `nodes` field lists (link faults), else the event's node plus
+  every node of the scenario named in the fault text (`*` names every node);
 - a `fault_injected` with `sent` false (the process had already ended) is no fault;
 - a `node_lost` that no fault window of that node explains (from 2 s + 2 T before its start
   to its end plus the grace period) is a fault of kind `lost`, unscheduled: a crash or a
@@ -228,7 +229,10 @@ def fault_timeline(run: RunData, *, grace: float | None = None) -> FaultTimeline
             if any(w.spec == text and w.node == node for w in open_):
                 continue  # the same fault logged twice (by the launcher and by the node)
             fk = _fault_kind(text, sig)
-            w = FaultWindow(fk, text or f"{fk} {node}", node, _targets(run, node, text), t,
+            nodes = fields.get("nodes")  # a link fault names the nodes it is about
+            targets = (tuple(n for n in run.names if n in nodes) if isinstance(nodes, list)
+                       else _targets(run, node, text))
+            w = FaultWindow(fk, text or f"{fk} {node}", node, targets, t,
                             t_end, removes=fk in REMOVING_KINDS or sig in REMOVING_SIGNALS,
                             signal=sig)
             if fk == "restart":
@@ -240,6 +244,12 @@ def fault_timeline(run: RunData, *, grace: float | None = None) -> FaultTimeline
                 w.ended = True
             windows.append(w)
             open_.append(w)
+        elif kind == "node_restarted":  # a kill nothing else ended ends when it respawns
+            for k in open_[:]:
+                if k.kind in KILL_KINDS and node in k.targets:
+                    k.end, k.ended = t, True
+                    k.healed_by = str(fields.get("fault") or "node_restarted")
+                    open_.remove(k)
         elif kind == "fault_ended":
             match = next((w for w in open_ if text and w.spec == text), None)
             if match is None:
@@ -247,6 +257,8 @@ def fault_timeline(run: RunData, *, grace: float | None = None) -> FaultTimeline
                 match = next((w for w in open_ if w.node == node and w.kind == fk), None)
             if match is not None:
                 match.end, match.ended = max(t, match.start), True
+                if sig == "respawn" and match.kind in KILL_KINDS:
+                    match.healed_by = f"respawn ({node})"
                 open_.remove(match)
     windows += _from_options(run, opts, windows, t_end)
     windows += _unexplained_losses(run, events, windows, g, t_end)
