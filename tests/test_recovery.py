@@ -122,6 +122,24 @@ def test_a_kill_detected_re_elected_and_its_bridge_outage(tmp_path: Path) -> Non
     json.dumps(report.to_dict())  # check.json
 
 
+def test_a_loss_stamped_one_step_before_the_kill_detects_it(tmp_path: Path) -> None:
+    """Lockstep: the base logs the loss at its latest step, one T before the kill's step."""
+    events = [kill(3.0), lost(3.0 - T, "base"), lost(1.0, "antenna-1"), lost(3.6, "agent")]
+    [r] = recovery(write(tmp_path, positions(20), events))
+    assert r["detect_s"] == 0.0 and r["detected_by"] == "base peer_lost"
+    [r] = recovery(write(tmp_path / "late", positions(20), [kill(3.0), lost(1.0, "base")]))
+    assert r["detect_s"] is None  # a loss long before the fault is not its detection
+
+
+def test_labels_say_what_the_fault_text_says(tmp_path: Path) -> None:
+    spec = "--partition base,antenna-1|*@3+3"
+    run = write(tmp_path, positions(30), [
+        (3.0, "base", "fault_injected", {"fault": spec, "signal": "none"}),
+        (6.0, "base", "fault_ended", {"fault": spec, "signal": "none"}), kill(7.5, "antenna-3")])
+    assert [w.label() for w in fault_timeline(run).windows] == [
+        "partition base,antenna-1|* @3-6 s", "kill antenna-3 @7.5 s"]
+
+
 def test_a_pause_is_detected_after_the_lease_and_rejoins_after_its_end(tmp_path: Path) -> None:
     spec = "--pause antenna-2@3+3"
     events = [(3.0, "antenna-2", "fault_injected", {"fault": spec, "signal": "SIGSTOP"}),

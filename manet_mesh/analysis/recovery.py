@@ -35,10 +35,12 @@ or not.  It does not include the antennas' travel back into formation.
 
 Per-fault metrics (seconds of sim time; None where not applicable or never happened)
 -----------------------------------------------------------------------------------
-- `detect_s`: start -> the first event, at or after start and no later than end + grace, by
-  which a node shows it noticed: `peer_lost` of a target (logged by another node),
-  `round_aborted` or `hop_abandoned` (logged by a node that is not a removed target), or
-  `disconnected`.  0 when logged at the fault's own time.
+- `detect_s`: start -> the first event, from start (less one control period T: a node stamps
+  an event with its latest step's time, so in lockstep the loss a kill causes is logged at
+  the step before the kill's) to end + grace, by which a node shows it noticed: `peer_lost`
+  of a target (logged by another node), `round_aborted` or `hop_abandoned` (logged by a
+  node that is not a removed target), or `disconnected`.  0 when logged at the fault's own
+  time or before it.
 - `recover_s`: start -> the first chain that accounts for the fault.  For a fault that
   removes nodes (kill, pause, restart, lost, base; or signal SIGKILL/SIGSTOP) with a target
   antenna named (order or agent link) by the chain in force at start: the first /chain
@@ -113,8 +115,14 @@ class FaultWindow:
     healed_by: str | None = None  # the restart that ended a kill
 
     def label(self) -> str:
-        """Short text for reports and plots: `kill antenna-4 @30 s`, `pause antenna-2 @25-37 s`."""
-        who = ", ".join(self.targets[:3]) + (", ..." if len(self.targets) > 3 else "")
+        """Short text for reports and plots: `kill antenna-4 @30 s`, `pause antenna-2 @25-37 s`,
+        `partition base,antenna-1|* @30-40 s` (what the fault text says it is about)."""
+        what = self.spec[2:].partition("@")[0].strip() if self.spec.startswith("--") else ""
+        _, _, about = what.partition(" ")
+        if about:
+            who = about if len(about) <= 40 else about[:37] + "..."
+        else:
+            who = ", ".join(self.targets[:3]) + (", ..." if len(self.targets) > 3 else "")
         span = f"{self.start:g}-{self.end:g} s" if self.ended and self.end > self.start else \
             f"{self.start:g} s"
         return f"{self.kind} {who} @{span}"
@@ -330,11 +338,14 @@ def _named(chain: dict[str, Any] | None) -> set[str]:
 
 
 def _detect(run: RunData, w: FaultWindow, g: float) -> tuple[float | None, str | None]:
+    # a node stamps an event with its latest step's time: in lockstep the loss a kill causes
+    # is logged at the step before the one the kill lands on
+    early = float(run.scenario.get("T", 0.3)) + EPS
     for e in run.events:
         if not _is_time(e.get("t")):
             continue
         t, kind, node = float(e["t"]), str(e.get("kind")), str(e.get("node", ""))
-        if kind not in NOTICE_KINDS or not w.start - EPS <= t <= w.end + g + EPS:
+        if kind not in NOTICE_KINDS or not w.start - early <= t <= w.end + g + EPS:
             continue
         fields = e.get("fields") or {}
         peer = fields.get("peer")
