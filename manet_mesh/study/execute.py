@@ -141,7 +141,11 @@ def collect_row(run: Run, d: Path, rc: int | None, wall: float, note: str = "") 
     if rc in (0, 1) and check_path.exists():
         report = json.loads(check_path.read_text())
         row.update(report["outcomes"])
-        row["status"] = "ok" if rc == 0 and report["ok"] else "failed"
+        if rc == 1 and report["ok"]:  # exit 1 with every guarantee held: a crash after it
+            row["status"] = "error"
+            note = f"exit status 1 although its check passed; see {d / 'run.log'}"
+        else:
+            row["status"] = "ok" if rc == 0 and report["ok"] else "failed"
         failed = [c["name"] for c in report["checks"]
                   if not c["passed"] and not c.get("informational")]
         note = "; ".join(filter(None, [note, "failed: " + ", ".join(failed) if failed else ""]))
