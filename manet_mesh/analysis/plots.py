@@ -243,7 +243,7 @@ def _shade(axes: list[Any], timeline: FaultTimeline, t_end: float) -> None:
     top = axes[0]
     trans = mtransforms.blended_transform_factory(top.transData, top.transAxes)
     for j, w in enumerate(timeline.windows[:12]):
-        top.text(w.start, 1.02 + 0.09 * (j % 2), w.label(), transform=trans, fontsize=7,
+        top.text(w.start, 1.01 + 0.065 * (j % 2), w.label(), transform=trans, fontsize=7,
                  color="saddlebrown", ha="left", va="bottom", clip_on=False)
 
 
@@ -293,7 +293,7 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
                      label=f"r_max = {value:g} m (radio range)")
     ax_l.set_ylabel("link length [m]")
     ax_l.set_title("chain links in force, by the names of their two ends", y=1.0, fontsize=9,
-                   loc="left", pad=22 if timeline.windows else 6)
+                   loc="left", pad=30 if timeline.windows else 6)
     handles, labels = ax_l.get_legend_handles_labels()
     if handles:
         ax_l.legend(handles, labels, ncol=1 if len(handles) <= 22 else 2,
@@ -382,6 +382,6 @@ def plot_timeseries(run: RunData, out_png: Path) -> None:
         ax.set_xlim(float(t[0]), max(t_end, float(t[0]) + period))
     fig.suptitle(run_title(run, timeline), fontsize=10)
     fig.subplots_adjust(left=0.07, right=0.70, bottom=0.05,
-                        top=0.90 if timeline.windows else 0.93, hspace=0.32)
+                        top=0.875 if timeline.windows else 0.93, hspace=0.32)
     fig.savefig(out_png, dpi=100)
     plt.close(fig)
