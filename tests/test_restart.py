@@ -124,3 +124,23 @@ def test_a_killed_antenna_restarts_and_is_elected_into_the_chain_again(tmp_path:
     pids = json.loads((tmp_path / "pids.json").read_text())
     assert pids["antenna-4"] == la.current("antenna-4").proc.pid
     assert not [c.proc.pid for c in la.children if _alive(c.proc.pid)]
+
+
+@pytest.mark.slow
+def test_a_restarted_base_commits_above_every_epoch_before_it(tmp_path: Path) -> None:
+    from manet_mesh.runlog.nodelog import read_node_log
+    from manet_mesh.swarm.launcher import run_launch
+
+    plan = plan_launch(load_scenario("two-walls"), {
+        "clock": "realtime", "speed": 4.0, "tc": 0.05, "duration": 70.0, "progress": "none",
+        "kill": ("base@30",), "restart": ("base@33",)})
+    status, la = run_launch(plan, tmp_path)
+    assert status == 0
+    first = read_node_log(tmp_path / "nodes" / "base.mcap", ["chain"]).leaf("chain")
+    second = read_node_log(tmp_path / "nodes" / "base.r1.mcap", ["chain"]).leaf("chain")
+    assert first and second
+    assert min(c["epoch"] for c in second) > max(c["epoch"] for c in first)
+    assert any(c["order"] for c in second)  # it elected a chain again, not only empty ones
+    assert int((tmp_path / "nodes" / "base.epoch").read_text()) >= max(
+        c["epoch"] for c in second)
+    assert not [c.proc.pid for c in la.children if _alive(c.proc.pid)]
