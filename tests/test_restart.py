@@ -136,11 +136,15 @@ def test_a_restarted_base_commits_above_every_epoch_before_it(tmp_path: Path) ->
         "kill": ("base@30",), "restart": ("base@33",)})
     status, la = run_launch(plan, tmp_path)
     assert status == 0
-    first = read_node_log(tmp_path / "nodes" / "base.mcap", ["chain"]).leaf("chain")
-    second = read_node_log(tmp_path / "nodes" / "base.r1.mcap", ["chain"]).leaf("chain")
-    assert first and second
-    assert min(c["epoch"] for c in second) > max(c["epoch"] for c in first)
-    assert any(c["order"] for c in second)  # it elected a chain again, not only empty ones
-    assert int((tmp_path / "nodes" / "base.epoch").read_text()) >= max(
-        c["epoch"] for c in second)
+    def commits(log: str) -> list[int]:
+        events = read_node_log(tmp_path / "nodes" / log).events
+        return [int(e["fields"]["epoch"]) for e in events if e["kind"] == "chain_committed"
+                and e.get("fields", {}).get("epoch") is not None]
+
+    before, after = commits("base.mcap"), commits("base.r1.mcap")
+    assert before and after
+    assert min(after) > max(before)  # the persisted epoch carried over
+    chains = read_node_log(tmp_path / "nodes" / "base.r1.mcap", ["chain"]).leaf("chain")
+    assert any(c["order"] for c in chains if c["epoch"] in after)  # it elected a chain again
+    assert int((tmp_path / "nodes" / "base.epoch").read_text()) >= max(after)
     assert not [c.proc.pid for c in la.children if _alive(c.proc.pid)]
