@@ -35,6 +35,13 @@ PID_FILE = "study-run.pid"  # the run's command (leader of its own session and g
 DEADLINE_FLAG = 0.01  # a run whose nodes missed more deadlines than this is flagged [1]
 TERM_GRACE_S = 20.0  # SIGTERM -> SIGKILL of an interrupted run's group [wall s]
 EXIT_INTERRUPTED = 130
+# check.json recovery.summary key -> runs.csv column (docs/recovery.md defines them)
+RECOVERY_COLUMNS = {
+    "faults": "faults", "detect_s_median": "detect_s", "detect_s_max": "detect_s_max",
+    "recover_s_median": "recover_s", "recover_s_max": "recover_s_max",
+    "rejoin_s_median": "rejoin_s", "bridge_down_s": "bridge_down_s",
+    "bridge_down_outside_s": "bridge_down_outside_s",
+}
 
 _lock = threading.Lock()
 _children: dict[int, subprocess.Popen[bytes]] = {}
@@ -152,6 +159,11 @@ def collect_row(run: Run, d: Path, rc: int | None, wall: float, note: str = "") 
     else:
         row["status"] = "error"
         note = note or f"exit status {rc}; see {d / 'run.log'}"
+    if check_path.exists():  # recovery figures of the faults (manet_mesh/analysis/recovery)
+        summary = json.loads(check_path.read_text()).get("recovery", {}).get("summary", {})
+        for key, column in RECOVERY_COLUMNS.items():
+            if key in summary:
+                row[column] = summary[key]
     if (d / "nodes").is_dir():
         try:
             from manet_mesh.analysis.timing import timing_report

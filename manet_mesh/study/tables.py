@@ -20,6 +20,8 @@ from manet_mesh.study.stats import median_ci, wilson
 
 OUTCOME_COLUMNS = (
     "status", "success", "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs",
+    "faults", "detect_s", "detect_s_max", "recover_s", "recover_s_max", "rejoin_s",
+    "bridge_down_s", "bridge_down_outside_s", "goal_delay_s",
     "delay_p50_ms", "delay_p95_ms", "delay_p99_ms", "modelled_delay_p50_ms",
     "middleware_delay_p50_ms", "middleware_delay_p99_ms", "delivery_ratio",
     "age_p50_ms", "age_p99_ms", "step_us_p50", "deadline_miss_fraction", "flagged",
@@ -27,7 +29,8 @@ OUTCOME_COLUMNS = (
 )
 # numeric outcomes summarised per cell by their median and its bootstrap interval
 SUMMARY_METRICS = (
-    "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs", "delay_p50_ms",
+    "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs", "detect_s",
+    "recover_s", "bridge_down_s", "goal_delay_s", "delay_p50_ms",
     "delay_p99_ms", "delivery_ratio", "age_p50_ms", "age_p99_ms", "step_us_p50",
     "deadline_miss_fraction", "cpu_percent_mean", "rss_mb_max", "wall_s",
 )
@@ -61,16 +64,49 @@ def option_columns(study: Study) -> list[str]:
     return [*study.fixed, *study.grid]
 
 
+FAULT_OPTIONS = ("kill", "pause", "restart", "partition", "degrade", "faults", "nemesis")
+
+
+def _baseline_key(run: Run) -> tuple[Any, ...]:
+    """What a run is apart from its faults: its seed and its other options."""
+    return (run.seed, tuple((k, v) for k, v in run.options if k not in FAULT_OPTIONS))
+
+
+def _faulty(run: Run) -> bool:
+    return any(v for k, v in run.options if k in FAULT_OPTIONS)
+
+
+def goal_delays(runs: Sequence[Run], rows: Mapping[str, Mapping[str, Any]]
+                ) -> dict[str, float]:
+    """goal_delay_s per run with faults: its goal time minus that of the run of the same
+    study with the same seed and options but no faults, when the study has it and both
+    reached the goal [s]."""
+    base: dict[tuple[Any, ...], float] = {}
+    for r in runs:
+        g = rows.get(r.run_id, {}).get("goal_time_s")
+        if not _faulty(r) and _finite(g):
+            base[_baseline_key(r)] = float(g)
+    out = {}
+    for r in runs:
+        g = rows.get(r.run_id, {}).get("goal_time_s")
+        b = base.get(_baseline_key(r))
+        if _faulty(r) and _finite(g) and b is not None:
+            out[r.run_id] = float(g) - b
+    return out
+
+
 def run_rows(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str, Any]]
              ) -> list[dict[str, Any]]:
     """The rows of runs.csv for the runs that have one, in expansion order."""
+    delays = goal_delays(runs, rows)
     out = []
     for r in runs:
         row = rows.get(r.run_id)
         if row is None or row.get("status") == "interrupted":
             continue
         out.append({"run_id": r.run_id, "scenario": study.scenario, "mode": r.mode,
-                    "seed": r.seed, **r.option_map, **row})
+                    "seed": r.seed, **r.option_map, **row,
+                    "goal_delay_s": delays.get(r.run_id)})
     return out
 
 
@@ -86,9 +122,10 @@ def write_runs(path: Path, study: Study, runs: Sequence[Run],
 def summary_rows(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str, Any]]
                  ) -> list[dict[str, Any]]:
     """One row per grid cell that has at least one finished run."""
+    delays = goal_delays(runs, rows)
     out = []
     for cell, cell_runs in iter_cells(list(runs)):
-        done = [rows[r.run_id] for r in cell_runs
+        done = [{**rows[r.run_id], "goal_delay_s": delays.get(r.run_id)} for r in cell_runs
                 if r.run_id in rows and rows[r.run_id].get("status") != "interrupted"]
         if not done:
             continue
