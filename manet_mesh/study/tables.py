@@ -84,13 +84,13 @@ def goal_delays(runs: Sequence[Run], rows: Mapping[str, Mapping[str, Any]]
     base: dict[tuple[Any, ...], float] = {}
     for r in runs:
         g = rows.get(r.run_id, {}).get("goal_time_s")
-        if not _faulty(r) and _finite(g):
+        if not _faulty(r) and isinstance(g, int | float) and _finite(g):
             base[_baseline_key(r)] = float(g)
     out = {}
     for r in runs:
         g = rows.get(r.run_id, {}).get("goal_time_s")
         b = base.get(_baseline_key(r))
-        if _faulty(r) and _finite(g) and b is not None:
+        if _faulty(r) and isinstance(g, int | float) and _finite(g) and b is not None:
             out[r.run_id] = float(g) - b
     return out
 
