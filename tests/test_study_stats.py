@@ -104,3 +104,28 @@ def test_tables_count_what_they_say(tmp_path: Path) -> None:
     with (tmp_path / "summary.csv").open() as fh:
         back = list(csv.DictReader(fh))
     assert len(back) == 2 and back[1]["success_rate"] == ""
+
+
+def test_goal_delay_is_against_the_same_seed_without_faults(tmp_path: Path) -> None:
+    from manet_mesh.study.tables import run_rows
+
+    p = tmp_path / "s.toml"
+    p.write_text('scenario = "two-walls"\nseeds = [1, 2]\n[fixed]\nclock = "realtime"\n'
+                 '[grid]\nkill = [[], ["antenna-4@30"]]\ntc = [0.0, 0.1]\n')
+    study = load_study(p)
+    runs = expand(study)
+    goal = {("none", 1, 0.0): 120.0, ("none", 2, 0.0): 125.0, ("none", 1, 0.1): 130.0,
+            ("antenna-4@30", 1, 0.0): 126.5, ("antenna-4@30", 2, 0.0): None,
+            ("antenna-4@30", 1, 0.1): 131.0, ("antenna-4@30", 2, 0.1): 140.0}
+    rows = {}
+    for r in runs:
+        key = (";".join(dict(r.cell)["kill"]) or "none", r.seed, dict(r.cell)["tc"])
+        if key in goal:
+            rows[r.run_id] = _row(r.run_id, "ok", goal[key] is not None, goal[key])
+    delays = {(row["kill"], row["seed"], row["tc"]): row["goal_delay_s"]
+              for row in run_rows(study, runs, rows)}
+    assert delays[(("antenna-4@30",), 1, 0.0)] == pytest.approx(6.5)
+    assert delays[(("antenna-4@30",), 1, 0.1)] == pytest.approx(1.0)  # same tc, same seed
+    assert delays[(("antenna-4@30",), 2, 0.0)] is None  # the faulty run missed the goal
+    assert delays[(("antenna-4@30",), 2, 0.1)] is None  # no fault-free run to compare with
+    assert delays[((), 1, 0.0)] is None  # a fault-free run has no delay
