@@ -166,6 +166,24 @@ def _options(table: Any, path: str, problems: list[tuple[str, str]], *,
     return out
 
 
+PATH_OPTIONS = ("faults",)  # options naming a file: relative to the study file, if there
+
+
+def _beside(options: dict[str, Any], here: Path) -> dict[str, Any]:
+    """A relative file name in a path option, found beside the study file, made absolute
+    (each run's command runs in the study's working directory, not beside the file)."""
+    def fix(v: Any) -> Any:
+        if isinstance(v, str) and not Path(v).is_absolute() and (here / v).is_file():
+            return str((here / v).resolve())
+        return v
+    out = dict(options)
+    for k in PATH_OPTIONS:
+        if k in out:
+            v = out[k]
+            out[k] = tuple(fix(x) for x in v) if isinstance(v, tuple) else fix(v)
+    return out
+
+
 def read_study(path: str | Path) -> Study:
     """The study of a TOML file, every field checked (study/load.py also plans its runs)."""
     p = Path(path)
@@ -192,8 +210,8 @@ def read_study(path: str | Path) -> Study:
     name = data.get("name", p.stem)
     if not isinstance(name, str) or not name:
         problems.append(("name", f"expected a non-empty string, got {name!r}"))
-    fixed = _options(data.get("fixed"), "fixed", problems, axis=False)
-    grid = _options(data.get("grid"), "grid", problems, axis=True)
+    fixed = _beside(_options(data.get("fixed"), "fixed", problems, axis=False), p.parent)
+    grid = _beside(_options(data.get("grid"), "grid", problems, axis=True), p.parent)
     for key in sorted(set(fixed) & set(grid)):
         problems.append((f"grid.{key}", "also set in [fixed]: an option is fixed or varied, "
                                         "not both"))
