@@ -196,3 +196,10 @@ def test_a_directory_holding_a_study_is_not_overwritten(tmp_path: Path) -> None:
         run_study(load_study(p), out, progress=False)
     with pytest.raises(StudyRunError, match="another scenario"):
         run_study(load_study(p), out, resume=True, progress=False)
+
+
+def test_a_fault_schedule_file_is_found_beside_the_study(tmp_path: Path) -> None:
+    (tmp_path / "f.toml").write_text('[[faults]]\nkind = "kill"\nnode = "antenna-4"\nat = 30.0\n')
+    st = load_study(write(tmp_path, 'scenario = "two-walls"\nseeds = [1]\n[fixed]\n'
+                                    'clock = "realtime"\n[grid]\nfaults = ["f.toml"]\n'))
+    assert st.grid["faults"] == (str((tmp_path / "f.toml").resolve()),)
