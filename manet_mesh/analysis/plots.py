@@ -28,10 +28,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from manet_mesh.analysis.check import TOLERANCE
 from manet_mesh.analysis.recovery import FaultTimeline, broken_series, fault_timeline, run_options
 from manet_mesh.analysis.series import (
     antenna_columns,
     body_distances,
+    chain_links,
     named_link_lengths,
     step_speeds,
     wall_distances,
@@ -39,7 +41,6 @@ from manet_mesh.analysis.series import (
 )
 from manet_mesh.runlog.reader import RunData
 
-TOLERANCE = 0.5  # [m] check_run's default tolerance below d_min and the clearance
 FAULT_COLOUR = "tab:orange"
 GOAL_COLOUR = "darkorange"
 VIA_COLOUR = "goldenrod"
@@ -115,8 +116,6 @@ def _goals(run: RunData) -> NDArray[np.float64]:
 
 
 def _links_at(run: RunData, k: int) -> list[tuple[int, int]]:
-    from manet_mesh.analysis.series import chain_links
-
     pairs = chain_links(run.chain_at(float(run.t[k])))
     return [(run.index(a), run.index(b)) for a, b in pairs if a in run.names and b in run.names]
 
