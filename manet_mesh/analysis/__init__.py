@@ -8,7 +8,7 @@ log v1 (manet_mesh.runlog.read_run); timing and sameness the node logs beside it
 
 from manet_mesh.analysis.check import Check, CheckReport, check_run, main_check
 from manet_mesh.analysis.plots import plot_snapshots, plot_timeseries
-from manet_mesh.analysis.recovery import fault_timeline, recovery, recovery_report
+from manet_mesh.analysis.recovery import fault_timeline, recovery_report
 
 __all__ = ["Check", "CheckReport", "check_run", "fault_timeline", "main_check",
-           "plot_snapshots", "plot_timeseries", "recovery", "recovery_report"]
+           "plot_snapshots", "plot_timeseries", "recovery_report"]
