@@ -49,4 +49,6 @@ def median_ci(values: Sequence[float], confidence: float = CONFIDENCE
     res = bootstrap((x,), np.median, confidence_level=confidence, n_resamples=RESAMPLES,
                     method="percentile", vectorized=True,
                     rng=np.random.default_rng(BOOTSTRAP_SEED))
-    return med, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    # a resampled median lies in [min, max]; the percentiles' interpolation can step an ulp out
+    return med, max(lo, float(x.min())), min(hi, float(x.max()))
