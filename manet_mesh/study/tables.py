@@ -165,4 +165,42 @@ def write_summary(path: Path, study: Study, runs: Sequence[Run],
                   rows: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
     table = summary_rows(study, runs, rows)
     _write(path, summary_header(study), table)
+    path.with_suffix(".md").write_text(summary_markdown(study, table))
     return table
+
+
+def _interval(row: Mapping[str, Any], m: str, spec: str) -> str:
+    med, lo, hi = row.get(f"{m}_median"), row.get(f"{m}_ci_low"), row.get(f"{m}_ci_high")
+    if not _finite(med):
+        return "-"
+    text = format(med, spec)
+    if _finite(lo) and _finite(hi):
+        text += f" [{format(lo, spec)}, {format(hi, spec)}]"
+    return text
+
+
+def summary_markdown(study: Study, table: Sequence[Mapping[str, Any]]) -> str:
+    """summary.md: the per-cell summary as a Markdown table a reader can paste (the same
+    numbers as summary.csv, rounded for reading)."""
+    faults = any(_finite(r.get("detect_s_median")) for r in table)
+    head = [*study.grid, "n", "success [Wilson 95%]", "goal time, median [95%] (reached)",
+            "chain epochs, median [95%]", "bridge held, median"]
+    if faults:
+        head += ["detect_s, median", "recover_s, median", "bridge down [s], median"]
+    lines = [f"# {study.name}: {study.scenario}, mode {study.mode}",
+             "", study.description, "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in table:
+        rate = r["success_rate"]
+        success = (f"{r['successes']}/{r['n']} = {rate:.0%} [{r['success_ci_low']:.0%}, "
+                   f"{r['success_ci_high']:.0%}]" if r["n"] else "-")
+        cells = [cell_text(r.get(k)) for k in study.grid] + [
+            str(r["n"]) + (f" ({r['n_error']} errors)" if r["n_error"] else "")
+            + (f" ({r['n_flagged']} flagged)" if r["n_flagged"] else ""),
+            success, f"{_interval(r, 'goal_time_s', '.1f')} ({r['goal_reached_n']})",
+            _interval(r, "epochs", ".0f"), _interval(r, "bridge_fraction", ".0%").split(" ")[0]]
+        if faults:
+            cells += [_interval(r, "detect_s", ".1f"), _interval(r, "recover_s", ".1f"),
+                      _interval(r, "bridge_down_s", ".1f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
