@@ -86,7 +86,7 @@ def main_study(args: argparse.Namespace) -> int:
               + (f"; {row['n_flagged']} flagged" if row["n_flagged"] else ""))
     done = len(res.rows)
     print(f"{done}/{len(runs)} runs done ({len(res.ran)} now, {len(res.reused)} kept); "
-          f"wrote {out}/runs.csv, summary.csv, study.json"
+          f"wrote {out}/runs.csv, summary.csv, summary.md, study.json"
           + ("" if res.interrupted else ", success.png, goal_time.png"))
     if res.interrupted:
         print(f"interrupted: finish with manet-mesh study {args.study} --out {out} --resume",
