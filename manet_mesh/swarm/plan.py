@@ -101,6 +101,26 @@ def check_clock(faults: Sequence[Fault], opts: RunOptions, T: float) -> None:
                                   f"in lockstep with the election; {why}")
 
 
+def election_too_slow(sc: Scenario, opts: RunOptions) -> str | None:
+    """A warning when one election round cannot finish within the round period: a round
+    walks the chain in about 3n + 1 hops of T_c + jitter each (docs/election.md), so beyond
+    the period every round is stale before it commits and chains lag the geometry."""
+    if opts.chain != "election" or opts.clock == "lockstep":
+        return None  # lockstep runs each round within its step (refused above when it cannot)
+    from manet_mesh.swarm.electionport import election_params
+
+    names = [n.name for n in sc.nodes]
+    period = election_params(names, sc, opts).period  # [sim s]
+    hops = 3 * sc.n_antennas + 1
+    round_s = hops * (opts.tc + opts.jitter)  # [sim s]
+    if round_s <= period:
+        return None
+    return (f"--tc {opts.tc:g} (+ jitter {opts.jitter:g}): an election round of "
+            f"{sc.n_antennas} antennas takes at least {hops} hops = {round_s:.2f} s, longer "
+            f"than the round period {period:g} s: every chain is committed on positions at "
+            "least that old, and chains will lag the geometry (docs/election.md)")
+
+
 def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
     """The run of `scenario` under the options (default < layers in order), or OptionError."""
     opts = resolve(*layers)
@@ -112,6 +132,9 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
         warnings.append(slow)
     given = [k for layer in layers for k in layer]
     warnings += not_applying(opts, sorted(set(given)))
+    slow_round = election_too_slow(sc, opts)
+    if slow_round is not None:
+        warnings.append(slow_round)
     if opts.faults is not None:  # the nodes read it too, maybe from another directory
         opts = replace(opts, faults=str(Path(opts.faults).resolve()))
     if opts.chain == "election" and opts.clock == "lockstep" and (link.loss > 0 or slow):
