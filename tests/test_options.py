@@ -167,3 +167,16 @@ def test_launch_config_then_flag_runs_in_lockstep(tmp_path: Path) -> None:
     run: dict[str, Any] = json.loads((out / "run.json").read_text())
     assert run["options"]["clock"] == "lockstep" and run["options"]["tc"] == 0.05
     assert (out / "summary.json").exists()
+
+
+def test_a_round_longer_than_the_round_period_is_warned_about() -> None:
+    from manet_mesh.scenario import load_scenario
+    from manet_mesh.swarm.plan import plan_launch
+
+    sc = load_scenario("two-walls")  # 7 antennas: 22 hops a round
+    slow = plan_launch(sc, {"clock": "realtime", "tc": 0.25}).warnings
+    assert any("22 hops = 5.50 s" in w and "round period 1 s" in w for w in slow)
+    assert not any("hops" in w for w in plan_launch(sc, {"clock": "realtime", "tc": 0.04,
+                                                         }).warnings)
+    assert not any("hops" in w for w in plan_launch(sc, {"clock": "realtime", "tc": 0.25,
+                                                         "chain": "supervisor"}).warnings)
