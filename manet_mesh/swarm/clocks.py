@@ -45,6 +45,17 @@ class SystemWall:
         return float(time.monotonic())
 
 
+class SkewedWall(SystemWall):
+    """The wall clock of a node whose clock runs `offset` seconds off (--skew, real time):
+    time() is off, monotonic() (durations, deadlines of waits) is not."""
+
+    def __init__(self, offset: float) -> None:
+        self.offset = offset  # [wall s]
+
+    def time(self) -> float:
+        return float(time.time()) + self.offset
+
+
 class Steppable(Protocol):
     """What the clocks drive: the step methods of a node process, and what they read of it
     (read only: a clock changes a node only through these methods)."""

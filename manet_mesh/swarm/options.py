@@ -91,6 +91,9 @@ class RunOptions:
         "supervisor at the base (for comparison)", choices=("election", "supervisor")))
     kill: tuple[str, ...] = opt((), Spec(
         "SIGKILL node NAME at sim time T (repeatable)", unit="sim s", metavar="NAME@T"))
+    skew: tuple[str, ...] = opt((), Spec(
+        "node NAME's wall clock runs S seconds off the others' (real time; repeatable)",
+        unit="wall s", metavar="NAME=+S", clocks=("realtime",)))
     restart: tuple[str, ...] = opt((), Spec(
         "start node NAME again at sim time T as a new process, where it was (SIGKILL first if "
         "it still runs; the base keeps its epoch) (repeatable)", unit="sim s",

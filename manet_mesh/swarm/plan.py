@@ -20,6 +20,7 @@ from manet_mesh.scenario import Scenario, ScenarioError
 from manet_mesh.swarm.faults import Fault, link_windows, parse_fault, validate
 from manet_mesh.swarm.options import OptionError, RunOptions, not_applying, resolve
 from manet_mesh.swarm.restart import Restart, parse_restart, validate_restarts
+from manet_mesh.swarm.skew import validate_skews
 
 
 @dataclass(frozen=True)
@@ -153,6 +154,7 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
         raise OptionError(str(exc)) from None
     check_clock(faults, opts, sc.T)
     try:
+        validate_skews(opts.skew, [n.name for n in sc.nodes], clock=opts.clock)
         restarts = tuple(parse_restart(r) for r in opts.restart)
         validate_restarts(restarts, faults, [n.name for n in sc.nodes], clock=opts.clock,
                           duration=duration)

@@ -39,12 +39,13 @@ from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
 from manet_mesh.swarm.bus import Inbound, NodeTransport, stable_incarnation
-from manet_mesh.swarm.clocks import SystemWall, Wall, run_lockstep, run_realtime
+from manet_mesh.swarm.clocks import SkewedWall, SystemWall, Wall, run_lockstep, run_realtime
 from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
 from manet_mesh.swarm.faults import Fault, link_boundaries
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
 from manet_mesh.swarm.plan import link_model, run_faults
+from manet_mesh.swarm.skew import skews
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
@@ -99,7 +100,8 @@ class NodeProcess:
         """`wall` and `die` (how a lockstep self-kill ends it: SIGKILL of this OS process)
         are injected so that several nodes can run in one process in tests."""
         self.cfg, self.tr, self.log = cfg, transport, log
-        self.wall = wall or SystemWall()
+        offset = skews(cfg.options.skew).get(cfg.name) if cfg.options.skew else None
+        self.wall = wall or (SkewedWall(offset) if offset else SystemWall())
         self.die = die or (lambda: os.kill(os.getpid(), signal.SIGKILL))
         self.opts = cfg.options
         self.lockstep = self.opts.clock == "lockstep"
