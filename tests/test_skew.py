@@ -18,7 +18,7 @@ def test_parse() -> None:
     assert parse_skew("antenna-3=+0.05") == ("antenna-3", 0.05)
     assert parse_skew("base=-2") == ("base", -2.0)
     assert skews(["a=1", "b=-0.5"]) == {"a": 1.0, "b": -0.5}
-    for bad, says in [("antenna-3", "NAME=+S"), ("=1", "NAME=+S"), ("a=x", "not a number"),
+    for bad, says in [("antenna-3", "NAME=\\+S"), ("=1", "NAME=\\+S"), ("a=x", "not a number"),
                       ("a=nan", "finite"), ("a=61", "at most 60")]:
         with pytest.raises(ValueError, match=says) as info:
             parse_skew(bad)
