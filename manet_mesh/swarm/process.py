@@ -279,9 +279,23 @@ class NodeProcess:
             return
         inc = self.live.pop(name, None)
         if inc is not None and name not in self.said_bye:
-            self.log.event(self.node_t(), self.cfg.name, "peer_lost",
+            self.log.event(self.loss_time(name), self.cfg.name, "peer_lost",
                            f"{name} (incarnation {inc}) vanished from the mesh",
                            peer=name, incarnation=inc)
+
+    def loss_time(self, name: str) -> float:
+        """When to stamp the loss of `name` [sim s]: now, except in lockstep, where a
+        scheduled kill lands on the peer's first step at or after its T (clocks._kill_self)
+        while an observer may still be in the step before it when the token goes: the loss
+        is stamped at the kill's step then, never before the fault that caused it."""
+        t = self.node_t()
+        if not self.lockstep:
+            return t
+        T = self.cfg.scenario.T
+        kills = [math.ceil(f.at / T - 1e-9) * T for f in self.faults
+                 if f.kind == "kill" and f.node == name]
+        due = [k for k in kills if k > t + 1e-9 and k - t <= T + 1e-9]
+        return min(due) if due else t
 
     def regain(self, name: str) -> None:
         """Virtual time: `name` is back (its lease had expired while it was paused)."""
