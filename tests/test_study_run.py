@@ -90,8 +90,9 @@ def test_a_launch_study_tabulates_what_check_derives(tmp_path: Path) -> None:
         lo, rate, hi = (float(s[k]) for k in ("success_ci_low", "success_rate",
                                               "success_ci_high"))
         assert 0.0 < lo <= rate <= hi <= 1.0
-        assert float(s["goal_time_s_ci_low"]) <= float(s["goal_time_s_median"]) \
-            <= float(s["goal_time_s_ci_high"])
+        assert float(s["goal_time_s_median"]) > 0.0
+        # 2 seeds: no interval can hold a median with 95 % (study/stats.py), so none is given
+        assert s["goal_time_s_ci_low"] == "" and s["goal_time_s_ci_high"] == ""
     meta = json.loads((out / "study.json").read_text())
     assert meta["done"] == 4 and meta["interrupted"] is False and meta["versions"]["numpy"]
     assert (out / "success.png").stat().st_size > 0 and (out / "goal_time.png").exists()

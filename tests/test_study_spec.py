@@ -203,3 +203,41 @@ def test_a_fault_schedule_file_is_found_beside_the_study(tmp_path: Path) -> None
     st = load_study(write(tmp_path, 'scenario = "two-walls"\nseeds = [1]\n[fixed]\n'
                                     'clock = "realtime"\n[grid]\nfaults = ["f.toml"]\n'))
     assert st.grid["faults"] == (str((tmp_path / "f.toml").resolve()),)
+
+
+def test_run_ids_stay_put_when_the_grid_grows(tmp_path: Path) -> None:
+    small = write(tmp_path, 'scenario = "two-walls"\nseeds = [1]\n[fixed]\nclock = "realtime"\n'
+                            '[grid]\npartition = ["base|*@10+5"]\n', "a.toml")
+    big = write(tmp_path, 'scenario = "two-walls"\nseeds = [1, 2]\n[fixed]\nclock = "realtime"\n'
+                          '[grid]\npartition = ["base|*@10+5", "base,agent|*@10+5"]\n', "b.toml")
+    a, b = expand(load_study(small)), expand(load_study(big))
+    assert a[0].run_id == b[0].run_id  # '|' and '*' are spelled with a hash of the values
+    assert "|" not in a[0].run_id and "*" not in a[0].run_id
+    assert len({r.run_id for r in b}) == 4
+
+
+def test_no_option_is_also_an_outcome_column() -> None:
+    from manet_mesh.study.tables import OUTCOME_COLUMNS
+    from manet_mesh.swarm.options import declared
+
+    assert not {d.name for d in declared()} & set(OUTCOME_COLUMNS)
+
+
+def test_resume_needs_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from manet_mesh.cli import main
+
+    p = write(tmp_path, 'scenario = "two-walls"\nmode = "sim"\nseeds = [1]\n')
+    assert main(["study", str(p), "--resume"]) == 2
+    assert "--resume needs --out" in capsys.readouterr().err
+
+
+def test_a_run_is_another_run_when_its_scenario_file_changed(tmp_path: Path) -> None:
+    from manet_mesh.study.execute import run_spec
+
+    src = Path(__file__).resolve().parents[1] / "manet_mesh" / "scenarios" / "two-walls.toml"
+    (tmp_path / "mine.toml").write_text(src.read_text())
+    run = expand(load_study(write(tmp_path, 'scenario = "mine.toml"\nseeds = [1]\n')))[0]
+    before = run_spec(run)
+    (tmp_path / "mine.toml").write_text(src.read_text().replace("duration = 200.0",
+                                                                "duration = 150.0"))
+    assert run_spec(run) != before and run_spec(run)["options"] == before["options"]

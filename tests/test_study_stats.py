@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from manet_mesh.study.grid import expand
 from manet_mesh.study.load import load_study
-from manet_mesh.study.stats import median_ci, wilson
+from manet_mesh.study.stats import median_ci, min_n_for_median_ci, wilson
 from manet_mesh.study.tables import cell_text, summary_rows, write_runs, write_summary
 
 
@@ -42,7 +42,7 @@ def test_wilson_edges() -> None:
         wilson(6, 5)
 
 
-@given(st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=40))
+@given(st.lists(st.floats(-1e6, 1e6), min_size=6, max_size=40))
 def test_median_interval_holds_the_median_and_is_repeatable(xs: list[float]) -> None:
     med, lo, hi = median_ci(xs)
     assert med == pytest.approx(sorted(xs)[len(xs) // 2] if len(xs) % 2
@@ -55,7 +55,12 @@ def test_median_interval_degenerate_samples() -> None:
     assert all(math.isnan(v) for v in median_ci([]))
     med, lo, hi = median_ci([3.0, float("nan"), None])  # type: ignore[list-item]
     assert med == 3.0 and math.isnan(lo) and math.isnan(hi)
-    assert median_ci([2.0, 2.0, 2.0]) == (2.0, 2.0, 2.0)
+    assert median_ci([2.0] * 6) == (2.0, 2.0, 2.0)
+    # below 6 values no interval can hold the median with 95 % (1 - 2 * 0.5**n < 0.95)
+    assert min_n_for_median_ci() == 6 and min_n_for_median_ci(0.8) == 4
+    for n in range(2, 6):
+        med, lo, hi = median_ci([float(i) for i in range(n)])
+        assert math.isfinite(med) and math.isnan(lo) and math.isnan(hi)
 
 
 def test_cells() -> None:
@@ -134,3 +139,33 @@ def test_goal_delay_is_against_the_same_seed_without_faults(tmp_path: Path) -> N
     assert delays[(("antenna-4@30",), 2, 0.0)] is None  # the faulty run missed the goal
     assert delays[(("antenna-4@30",), 2, 0.1)] is None  # no fault-free run to compare with
     assert delays[((), 1, 0.0)] is None  # a fault-free run has no delay
+
+
+@pytest.mark.parametrize(("rc", "ok", "status"), [
+    (0, True, "ok"), (1, False, "failed"), (1, True, "error"), (2, None, "error"),
+    (3, None, "error"), (None, None, "error"), (130, None, "interrupted")])
+def test_a_row_says_how_the_run_ended(tmp_path: Path, rc: int | None, ok: bool | None,
+                                      status: str) -> None:
+    import json
+
+    from manet_mesh.study.execute import collect_row
+
+    p = tmp_path / "s.toml"
+    p.write_text('scenario = "two-walls"\nmode = "sim"\nseeds = [1]\n')
+    run = expand(load_study(p))[0]
+    d = tmp_path / "run"
+    d.mkdir()
+    if ok is not None:
+        outcomes = {"success": ok, "goal_time_s": 120.0 if ok else None,
+                    "bridge_fraction": 1.0, "min_body_distance_m": 6.1, "epochs": 3}
+        checks = [{"name": "bridge (eq. 13)", "passed": ok, "informational": False}]
+        (d / "check.json").write_text(json.dumps({"ok": ok, "checks": checks,
+                                                  "outcomes": outcomes}))
+    row = collect_row(run, d, rc, 12.5, "timed out" if rc is None else "")
+    assert row["status"] == status
+    if status == "failed":
+        assert "bridge (eq. 13)" in row["note"] and row["success"] is False
+    if status == "ok":
+        assert row["goal_time_s"] == 120.0 and row["note"] == ""
+    if rc is None:
+        assert "timed out" in row["note"]

@@ -51,6 +51,10 @@ def main_study(args: argparse.Namespace) -> int:
         print("manet-mesh study: bad input: --jobs must be >= 0 and --realtime-jobs >= 1",
               file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.resume and not args.out:
+        print("manet-mesh study: bad input: --resume needs --out DIR (the study to finish)",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     study = load_study(args.study)  # a bad file: ScenarioError -> exit 2 in cli.main
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     out = Path(args.out) if args.out else Path("logs") / f"study-{study.name}-{stamp}"

@@ -37,21 +37,28 @@ TERM_GRACE_S = 20.0  # SIGTERM -> SIGKILL of an interrupted run's group [wall s]
 EXIT_INTERRUPTED = 130
 # check.json recovery.summary key -> runs.csv column (docs/recovery.md defines them)
 RECOVERY_COLUMNS = {
-    "faults": "faults", "detect_s_median": "detect_s", "detect_s_max": "detect_s_max",
+    "faults": "faults_injected", "detect_s_median": "detect_s", "detect_s_max": "detect_s_max",
     "recover_s_median": "recover_s", "recover_s_max": "recover_s_max",
     "rejoin_s_median": "rejoin_s", "bridge_down_s": "bridge_down_s",
     "bridge_down_outside_s": "bridge_down_outside_s",
 }
 
-_lock = threading.Lock()
+_lock = threading.Lock()  # guards _children and the stopping flag together
 _children: dict[int, subprocess.Popen[bytes]] = {}
 _stopping = threading.Event()
 
 
-def end_all() -> None:
-    """Stop every run this process started and is still waiting on (Ctrl-C of the study)."""
-    _stopping.set()
+def begin() -> None:
+    """A study starts in this process: runs may start again (after an earlier end_all)."""
     with _lock:
+        _stopping.clear()
+
+
+def end_all() -> None:
+    """Stop every run this process started and is still waiting on (Ctrl-C of the study);
+    no run starts after this (registration and the flag share the lock)."""
+    with _lock:
+        _stopping.set()
         procs = list(_children.values())
     for p in procs:
         with contextlib.suppress(ProcessLookupError):
@@ -63,6 +70,15 @@ def end_all() -> None:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(p.pid, signal.SIGKILL)
         p.wait()
+
+
+def _die_with_study() -> None:
+    """In the child, before exec: SIGKILL when the study's thread that started it is gone
+    (a SIGKILLed or crashed study does not leave its runs running; Linux only)."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
 def _kill_group(proc: subprocess.Popen[bytes]) -> None:
@@ -89,39 +105,63 @@ def finished_row(root: str | Path, run: Run) -> dict[str, Any] | None:
         row = json.loads((d / ROW_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    if spec != run.to_json() or row.get("status") in ("interrupted", "error"):
+    if spec != run_spec(run) or row.get("status") in ("interrupted", "error"):
         return None  # an error is not an outcome: a resumed study tries the run again
     return dict(row)
 
 
+def run_spec(run: Run) -> dict[str, Any]:
+    """What a run is, for --resume: its options, and the content of the files it reads (a
+    scenario or fault schedule given by path, edited since, makes it another run)."""
+    import hashlib
+
+    files = [run.scenario] if Path(run.scenario).is_file() else []
+    faults = run.option_map.get("faults")
+    if isinstance(faults, str) and Path(faults).is_file():
+        files.append(faults)
+    return {**run.to_json(), "inputs": {
+        f: hashlib.sha256(Path(f).read_bytes()).hexdigest() for f in files}}
+
+
 def execute_run(run: Run, root: str, timeout_s: float) -> dict[str, Any]:
-    """Run one study run from scratch into ROOT/runs/<run_id>/ and return its row."""
+    """Run one study run from scratch into ROOT/runs/<run_id>/ and return its row; a run
+    that cannot even start (a file system error, a missing interpreter) is an error row."""
+    try:
+        return _execute(run, root, timeout_s)
+    except OSError as exc:
+        return {"run_id": run.run_id, "status": "error", "exit_code": None, "wall_s": 0.0,
+                "flagged": False, "note": f"could not run: {type(exc).__name__}: {exc}"}
+
+
+def _execute(run: Run, root: str, timeout_s: float) -> dict[str, Any]:
     d = run_dir_of(root, run)
     if d.exists():  # an interrupted or outdated attempt: start clean
         shutil.rmtree(d)
     d.mkdir(parents=True)
-    (d / SPEC_FILE).write_text(json.dumps(run.to_json(), indent=2))
+    (d / SPEC_FILE).write_text(json.dumps(run_spec(run), indent=2))
     argv = command(run, str(d))
     t0 = time.perf_counter()
     rc: int | None = None
     note = ""
-    if _stopping.is_set():
-        return {"run_id": run.run_id, "status": "interrupted"}
-    with (d / "run.log").open("wb") as log:
+    with (d / "run.log").open("wb") as log, _lock:
+        if _stopping.is_set():
+            return {"run_id": run.run_id, "status": "interrupted"}
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True,
+                                preexec_fn=_die_with_study,
                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        _children[proc.pid] = proc
+    (d / PID_FILE).write_text(f"{proc.pid}\n")  # which process is this run, while it runs
+    try:
+        rc = proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        _kill_group(proc)
+        note = f"timed out after {timeout_s:g} s wall; ended"
+    finally:
         with _lock:
-            _children[proc.pid] = proc
-        (d / PID_FILE).write_text(f"{proc.pid}\n")  # which process is this run, while it runs
-        try:
-            rc = proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            _kill_group(proc)
-            note = f"timed out after {timeout_s:g} s wall; ended"
-        finally:
-            with _lock:
-                _children.pop(proc.pid, None)
+            _children.pop(proc.pid, None)
+    with contextlib.suppress(ProcessLookupError):  # anything of its group left behind
+        os.killpg(proc.pid, signal.SIGKILL)
     wall = time.perf_counter() - t0
     try:
         row = collect_row(run, d, rc, wall, note)
@@ -131,10 +171,18 @@ def execute_run(run: Run, root: str, timeout_s: float) -> dict[str, Any]:
                "flagged": False,
                "note": f"reading the run back failed: {type(exc).__name__}: {exc} "
                        f"(traceback in {d / 'row-error.txt'})"}
+    row["git_commit"] = _commit()
     tmp = d / (ROW_FILE + ".tmp")
     tmp.write_text(json.dumps(row, indent=2))
     tmp.replace(d / ROW_FILE)
     return row
+
+
+def _commit() -> str | None:
+    """The project's commit the run's command ran (for a study resumed across commits)."""
+    from manet_mesh.study.provenance import git_commit
+
+    return git_commit()
 
 
 def collect_row(run: Run, d: Path, rc: int | None, wall: float, note: str = "") -> dict[str, Any]:

@@ -67,9 +67,20 @@ def value_label(value: Any) -> str:
     return str(value)
 
 
+MAX_ID = 120  # [characters] a longer run id is cut and told apart by a hash
+
+
 def _slug(cell: tuple[tuple[str, Any], ...], seed: int) -> str:
+    """The run id: readable, and a function of this run alone (so that extending the grid
+    never renames a run already done): when spelling it lost something (a character a file
+    name should not hold, or its length), a hash of the exact values tells it apart."""
     parts = [f"{k}-{value_label(v)}" for k, v in cell] + [f"seed-{seed}"]
-    return _UNSAFE.sub("_", "_".join(parts))
+    text = "_".join(parts)
+    slug = _UNSAFE.sub("_", text)
+    if slug != text or len(slug) > MAX_ID:
+        digest = hashlib.sha1(repr((cell, seed)).encode()).hexdigest()[:8]
+        slug = f"{slug[:MAX_ID - 9]}-{digest}"
+    return slug
 
 
 def expand(study: Study) -> list[Run]:
@@ -81,13 +92,9 @@ def expand(study: Study) -> list[Run]:
         options = tuple(study.fixed.items()) + cell
         for seed in study.seeds:
             runs.append(Run(_slug(cell, seed), study.scenario, study.mode, seed, cell, options))
-    counts: dict[str, int] = {}
-    for r in runs:
-        counts[r.run_id] = counts.get(r.run_id, 0) + 1
-    if any(n > 1 for n in counts.values()):  # two values spelled alike: tell them apart
-        runs = [r if counts[r.run_id] == 1 else Run(
-            f"{r.run_id}-{hashlib.sha1(repr(r.cell).encode()).hexdigest()[:6]}", r.scenario,
-            r.mode, r.seed, r.cell, r.options) for r in runs]
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) != len(ids):  # value_label is one to one on what a spec can hold
+        raise AssertionError(f"run ids collide: {sorted(i for i in ids if ids.count(i) > 1)}")
     return runs
 
 

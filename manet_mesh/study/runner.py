@@ -25,7 +25,6 @@ import json
 import os
 import platform
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -36,8 +35,9 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from manet_mesh.study.execute import end_all, execute_run, finished_row
+from manet_mesh.study.execute import begin, end_all, execute_run, finished_row
 from manet_mesh.study.grid import Run, expand
+from manet_mesh.study.provenance import git_commit, source_stamp, versions
 from manet_mesh.study.spec import Study
 from manet_mesh.study.tables import write_runs, write_summary
 
@@ -56,39 +56,6 @@ class StudyResult:
     reused: list[str] = field(default_factory=list)  # run ids found done (--resume)
     interrupted: bool = False
     summary: list[dict[str, Any]] = field(default_factory=list)
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {}
-    for pkg in ("manet-mesh", "eclipse-zenoh", "numpy", "scipy", "msgpack", "mcap",
-                "matplotlib", "dask", "distributed"):
-        with contextlib.suppress(PackageNotFoundError):
-            out[pkg] = version(pkg)
-    return out
-
-
-def git_commit() -> str | None:
-    """The project's commit (with '-dirty' if its tree has changes), None outside a clone."""
-    here = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], check=True,
-                              capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
-                                "--untracked-files=no"], check=True, capture_output=True,
-                               text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head + ("-dirty" if dirty else "")
-
-
-def source_stamp() -> dict[str, int]:
-    """mtime [ns] of every source file of manet_mesh and agents: each run imports them
-    afresh, so a study is one measurement only if they did not change under it."""
-    root = Path(__file__).resolve().parents[2]
-    files = [*sorted((root / "manet_mesh").rglob("*.py")), *sorted((root / "agents").glob("*.py"))]
-    return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in files}
 
 
 def _prepare(study: Study, out: Path, resume: bool) -> None:
@@ -113,14 +80,36 @@ def _write_meta(out: Path, study: Study, info: dict[str, Any]) -> None:
 
 
 @contextlib.contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
-    def on_term(signum: int, frame: FrameType | None) -> None:
+def _signals_interrupt() -> Iterator[Callable[[], None]]:
+    """SIGTERM and SIGHUP (a closed terminal) stop the study like Ctrl-C, once: the first
+    raises KeyboardInterrupt, later ones are ignored until the cleanup (the callable given,
+    which ends the runs and writes the tables) is over."""
+    state = {"stopping": False}
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        if state["stopping"]:
+            return
+        state["stopping"] = True
         raise KeyboardInterrupt
-    previous = signal.signal(signal.SIGTERM, on_term)
+
+    def stopping() -> None:
+        state["stopping"] = True  # from here on, a further signal does not cut the cleanup
+
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # signals go to main
+        yield stopping
+        return
+    names = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+    previous = {s: signal.getsignal(s) for s in names}
+    for s in names:
+        if s != signal.SIGINT or previous[s] is not signal.SIG_IGN:  # nohup/& stays ignored
+            signal.signal(s, on_signal)
     try:
-        yield
+        yield stopping
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def _bounded(executor: Executor, todo: Sequence[Run], limit: int, root: str, timeout: float,
@@ -135,8 +124,14 @@ def _bounded(executor: Executor, todo: Sequence[Run], limit: int, root: str, tim
                 flying[executor.submit(execute_run, run, root, timeout)] = run
             finished, _ = wait(list(flying), timeout=0.5, return_when=FIRST_COMPLETED)
             for f in finished:
-                flying.pop(f)
-                done(f.result())
+                run = flying.pop(f)
+                try:
+                    row = f.result()
+                except Exception as exc:  # a worker lost, a run cancelled: not the study
+                    row = {"run_id": run.run_id, "status": "error", "exit_code": None,
+                           "wall_s": 0.0, "flagged": False,
+                           "note": f"the executor failed the run: {type(exc).__name__}: {exc}"}
+                done(row)
     except BaseException:
         for f in flying:
             f.cancel()
@@ -150,6 +145,8 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
     runs = expand(study)
     out.mkdir(parents=True, exist_ok=True)
     _prepare(study, out, resume)
+    executor, limit, client = _executor(cluster, jobs)  # a bad --cluster: before study.json
+    begin()
     res = StudyResult(runs)
     for r in runs:
         row = finished_row(out, r) if resume else None
@@ -158,6 +155,8 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
             res.reused.append(r.run_id)
     todo = [r for r in runs if r.run_id not in res.rows]
     started = datetime.now(UTC).isoformat()
+    meta = out / STUDY_FILE
+    earlier = json.loads(meta.read_text()).get("invocations", []) if meta.exists() else []
     info: dict[str, Any] = {
         "started": started, "finished": None, "interrupted": False,
         "git_commit": git_commit(), "versions": versions(), "python": sys.version,
@@ -165,11 +164,12 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
         "jobs": jobs or os.cpu_count() or 1, "realtime_jobs": realtime_jobs,
         "cluster": cluster, "runs": len(runs), "reused": len(res.reused),
     }
+    info["invocations"] = [*earlier, {"started": started, "git_commit": info["git_commit"],
+                                      "to_run": len(todo), "reused": len(res.reused)}]
     _write_meta(out, study, info)
     stamp = source_stamp()
     bar = _progress(len(todo), progress)
 
-    executor, limit, client = _executor(cluster, jobs)
     t_start = time.monotonic()
 
     def done(row: dict[str, Any]) -> None:
@@ -178,40 +178,42 @@ def run_study(study: Study, out: Path, *, jobs: int = 0, realtime_jobs: int = 1,
         write_runs(out / "runs.csv", study, runs, res.rows)
         _report(bar, row, len(res.ran), len(todo), time.monotonic() - t_start)
 
-    try:
-        with _sigterm_interrupts():
+    with _signals_interrupt() as cleanup_begins:
+        try:
             batch = [r for r in todo if not r.realtime]
             _bounded(executor, batch, limit, str(out), study.timeout_s, done)
             batch = [r for r in todo if r.realtime]
             _bounded(executor, batch, max(1, realtime_jobs), str(out), study.timeout_s, done)
-    except KeyboardInterrupt:
-        res.interrupted = True
-        print("manet-mesh study: interrupted; ending the runs under way", file=sys.stderr)
-        end_all()
-    finally:
-        if client is None:
-            executor.shutdown(wait=not res.interrupted, cancel_futures=True)
-        else:  # Dask's executor has no cancel_futures: pending ones were cancelled above
-            executor.shutdown(wait=not res.interrupted)
-            client.close()
-        if bar is not None:
-            bar.close()
-    finished = {k: v for k, v in res.rows.items() if v.get("status") != "interrupted"}
-    res.rows = finished
-    write_runs(out / "runs.csv", study, runs, finished)
-    res.summary = write_summary(out / "summary.csv", study, runs, finished)
-    if not res.interrupted:
-        from manet_mesh.study.plots import plot_study
+        except KeyboardInterrupt:
+            cleanup_begins()
+            res.interrupted = True
+            print("manet-mesh study: interrupted; ending the runs under way", file=sys.stderr)
+            end_all()
+        finally:
+            cleanup_begins()
+            if client is None:
+                executor.shutdown(wait=not res.interrupted, cancel_futures=True)
+            else:  # Dask's executor has no cancel_futures: pending ones were cancelled above
+                executor.shutdown(wait=not res.interrupted)
+                client.close()
+            if bar is not None:
+                bar.close()
+        finished = {k: v for k, v in res.rows.items() if v.get("status") != "interrupted"}
+        res.rows = finished
+        write_runs(out / "runs.csv", study, runs, finished)
+        res.summary = write_summary(out / "summary.csv", study, runs, finished)
+        if not res.interrupted:
+            from manet_mesh.study.plots import plot_study
 
-        plot_study(study, runs, finished, out)
-    moved = sorted({k for k, _ in source_stamp().items() ^ stamp.items()})
-    if moved:
-        print(f"manet-mesh study: warning: the source changed during the study "
-              f"({', '.join(moved[:5])}): its runs may not all be of the same code",
-              file=sys.stderr)
-    info.update(finished=datetime.now(UTC).isoformat(), interrupted=res.interrupted,
-                done=len(finished), source_changed_during_study=moved)
-    _write_meta(out, study, info)
+            plot_study(study, runs, finished, out)
+        moved = sorted({k for k, _ in source_stamp().items() ^ stamp.items()})
+        if moved:
+            print(f"manet-mesh study: warning: the source changed during the study "
+                  f"({', '.join(moved[:5])}): its runs may not all be of the same code",
+                  file=sys.stderr)
+        info.update(finished=datetime.now(UTC).isoformat(), interrupted=res.interrupted,
+                    done=len(finished), source_changed_during_study=moved)
+        _write_meta(out, study, info)
     return res
 
 
@@ -224,7 +226,10 @@ def _executor(cluster: str | None, jobs: int) -> tuple[Executor, int, Any]:
         from distributed import Client
     except ImportError:
         raise StudyRunError("--cluster needs Dask: pip install 'manet-mesh[cluster]'") from None
-    client = Client(cluster, timeout=30)  # type: ignore[no-untyped-call]
+    try:
+        client = Client(cluster, timeout=30)  # type: ignore[no-untyped-call]
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise StudyRunError(f"--cluster {cluster}: no Dask scheduler there ({exc})") from None
     n = jobs or max(1, sum(client.nthreads().values()))  # type: ignore[no-untyped-call]
     return client.get_executor(pure=False), n, client  # type: ignore[no-untyped-call]
 

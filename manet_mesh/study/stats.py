@@ -32,15 +32,26 @@ def wilson(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[floa
     return float(ci.low), float(ci.high)
 
 
+def min_n_for_median_ci(confidence: float = CONFIDENCE) -> int:
+    """The fewest values for which an interval can hold the median with `confidence`: no
+    interval within [min, max] (a bootstrap median's) covers it with more than
+    1 - 2 * 0.5**n, so below that n there is no honest interval (6 for 95 %)."""
+    n = 1
+    while 1.0 - 2.0 * 0.5**n < confidence:
+        n += 1
+    return n
+
+
 def median_ci(values: Sequence[float], confidence: float = CONFIDENCE
               ) -> tuple[float, float, float]:
     """(median, low, high) of the finite values; NaN where there is nothing to say: no value
-    gives all NaN, one value a median without an interval, identical values a zero-width one."""
+    gives all NaN, fewer than min_n_for_median_ci() values (6) a median without an interval,
+    identical values a zero-width one."""
     x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     if x.size == 0:
         return math.nan, math.nan, math.nan
     med = float(np.median(x))
-    if x.size == 1:
+    if x.size < min_n_for_median_ci(confidence):
         return med, math.nan, math.nan
     if np.all(x == x[0]):
         return med, med, med

@@ -20,7 +20,7 @@ from manet_mesh.study.stats import median_ci, wilson
 
 OUTCOME_COLUMNS = (
     "status", "success", "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs",
-    "faults", "detect_s", "detect_s_max", "recover_s", "recover_s_max", "rejoin_s",
+    "faults_injected", "detect_s", "detect_s_max", "recover_s", "recover_s_max", "rejoin_s",
     "bridge_down_s", "bridge_down_outside_s", "goal_delay_s",
     "delay_p50_ms", "delay_p95_ms", "delay_p99_ms", "modelled_delay_p50_ms",
     "middleware_delay_p50_ms", "middleware_delay_p99_ms", "delivery_ratio",
