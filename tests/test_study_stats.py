@@ -110,10 +110,10 @@ def test_tables_count_what_they_say(tmp_path: Path) -> None:
         back = list(csv.DictReader(fh))
     assert len(back) == 2 and back[1]["success_rate"] == ""
     md = (tmp_path / "summary.md").read_text().splitlines()
-    table = [line for line in md if line.startswith("| 0.")]
-    assert len(table) == 2
-    assert "2/3 = 67%" in table[0] and "125.0" in table[0] and "(1 flagged)" in table[0]
-    assert "(1 errors)" in table[1]
+    lines = [line for line in md if line.startswith("| 0.")]
+    assert len(lines) == 2
+    assert "2/3 = 67%" in lines[0] and "125.0" in lines[0] and "(1 flagged)" in lines[0]
+    assert "(1 errors)" in lines[1]
 
 
 def test_goal_delay_is_against_the_same_seed_without_faults(tmp_path: Path) -> None:
