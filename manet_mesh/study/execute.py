@@ -105,7 +105,10 @@ def finished_row(root: str | Path, run: Run) -> dict[str, Any] | None:
         row = json.loads((d / ROW_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    if spec != run_spec(run) or row.get("status") in ("interrupted", "error"):
+    want = run_spec(run)
+    if spec.get("inputs", {}) == {}:  # written before inputs were recorded: none then
+        spec = {**spec, "inputs": {}}
+    if spec != want or row.get("status") in ("interrupted", "error"):
         return None  # an error is not an outcome: a resumed study tries the run again
     return dict(row)
 
