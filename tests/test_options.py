@@ -175,8 +175,8 @@ def test_a_round_longer_than_the_round_period_is_warned_about() -> None:
 
     sc = load_scenario("two-walls")  # 7 antennas: 22 hops a round
     slow = plan_launch(sc, {"clock": "realtime", "tc": 0.25}).warnings
-    assert any("22 hops = 5.50 s" in w and "round period 1 s" in w for w in slow)
-    assert not any("hops" in w for w in plan_launch(sc, {"clock": "realtime", "tc": 0.04,
+    assert any("22 hops = 5.50 s" in w and "2 round periods of 1 s" in w for w in slow)
+    assert not any("hops" in w for w in plan_launch(sc, {"clock": "realtime", "tc": 0.05,
                                                          }).warnings)
     assert not any("hops" in w for w in plan_launch(sc, {"clock": "realtime", "tc": 0.25,
                                                          "chain": "supervisor"}).warnings)

@@ -102,10 +102,15 @@ def check_clock(faults: Sequence[Fault], opts: RunOptions, T: float) -> None:
                                   f"in lockstep with the election; {why}")
 
 
+SLOW_ROUNDS = 2.0  # warn when a round takes longer than this many round periods [1]
+
+
 def election_too_slow(sc: Scenario, opts: RunOptions) -> str | None:
-    """A warning when one election round cannot finish within the round period: a round
-    walks the chain in about 3n + 1 hops of T_c + jitter each (docs/election.md), so beyond
-    the period every round is stale before it commits and chains lag the geometry."""
+    """A warning when one election round takes more than SLOW_ROUNDS round periods: a round
+    walks the chain in about 3n + 1 hops of T_c + jitter each (docs/election.md), so the
+    chains it commits lag the geometry by that much (the default real-time configuration,
+    T_c 50 ms, gives 1.1 s for 7 antennas against a 1 s period and runs well: measured in
+    docs/results.md; T_c 0.25 s gives 5.5 s, and the chain went empty)."""
     if opts.chain != "election" or opts.clock == "lockstep":
         return None  # lockstep runs each round within its step (refused above when it cannot)
     from manet_mesh.swarm.electionport import election_params
@@ -114,12 +119,13 @@ def election_too_slow(sc: Scenario, opts: RunOptions) -> str | None:
     period = election_params(names, sc, opts).period  # [sim s]
     hops = 3 * sc.n_antennas + 1
     round_s = hops * (opts.tc + opts.jitter)  # [sim s]
-    if round_s <= period:
-        return None
+    if round_s <= SLOW_ROUNDS * period:  # a little over one period is normal: T_c 50 ms
+        return None                      # gives 1.1 s for 7 antennas, and works
     return (f"--tc {opts.tc:g} (+ jitter {opts.jitter:g}): an election round of "
             f"{sc.n_antennas} antennas takes at least {hops} hops = {round_s:.2f} s, longer "
-            f"than the round period {period:g} s: every chain is committed on positions at "
-            "least that old, and chains will lag the geometry (docs/election.md)")
+            f"than {SLOW_ROUNDS:g} round periods of {period:g} s: every chain is committed on "
+            "positions at least that old, and chains will lag the geometry "
+            "(docs/election.md)")
 
 
 def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
