@@ -268,6 +268,15 @@ def fault_timeline(run: RunData, *, grace: float | None = None) -> FaultTimeline
                 if sig == "respawn" and match.kind in KILL_KINDS:
                     match.healed_by = f"respawn ({node})"
                 open_.remove(match)
+    # a respawned node is down until it has rejoined the swarm (node_rejoined: it steps
+    # again), not from the moment the launcher started its process (imports, the mesh)
+    rejoined = sorted((float(e["t"]), str(e.get("node"))) for e in events
+                      if e.get("kind") == "node_rejoined")
+    for w in windows:
+        if w.kind in KILL_KINDS and w.healed_by is not None:
+            back = [t for t, n in rejoined if n in w.targets and t >= w.end - EPS]
+            if back:
+                w.end = back[0]
     windows += _from_options(run, opts, windows, t_end)
     windows += _unexplained_losses(run, events, windows, g, t_end)
     for w in windows:
