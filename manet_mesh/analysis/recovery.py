@@ -93,6 +93,7 @@ LOST_BEFORE_S: Final = 2.0  # [s] a node_lost this much (+ 2 T) before a fault i
 REMOVING_KINDS: Final = frozenset({"kill", "pause", "restart", "lost", "base"})
 REMOVING_SIGNALS: Final = frozenset({"SIGKILL", "SIGSTOP"})
 KILL_KINDS: Final = frozenset({"kill", "lost"})  # last until a restart when never ended
+LOST_LOG_S: Final = 2.0  # [s] a killed node's log may lack this much before its death
 NOTICE_KINDS: Final = frozenset({"peer_lost", "round_aborted", "hop_abandoned",
                                  "disconnected"})
 
@@ -277,6 +278,21 @@ def fault_timeline(run: RunData, *, grace: float | None = None) -> FaultTimeline
             back = [t for t, n in rejoined if n in w.targets and t >= w.end - EPS]
             if back:
                 w.end = back[0]
+    # a SIGKILLed node's log loses its last records (the node log flushes about once a wall
+    # second: runlog/nodelog.py): its samples are missing from just before the kill, and it
+    # is the log that is missing there, not the node: the window starts at the first of them
+    step = float(run.scenario["T"])
+    for w in windows:
+        if w.kind not in KILL_KINDS or not w.targets:
+            continue
+        for n in w.targets:
+            if n not in run.names:
+                continue
+            seen = np.isfinite(run.pos[:, run.index(n), 0]) & (run.t < w.start - EPS)
+            if seen.any():
+                first_missing = float(run.t[np.nonzero(seen)[0][-1]]) + step
+                if w.start - LOST_LOG_S <= first_missing < w.start:
+                    w.start = first_missing
     windows += _from_options(run, opts, windows, t_end)
     windows += _unexplained_losses(run, events, windows, g, t_end)
     for w in windows:
