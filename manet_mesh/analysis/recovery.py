@@ -318,8 +318,9 @@ def _from_options(run: RunData, opts: dict[str, Any], logged: list[FaultWindow],
             except ValueError:
                 continue
             if name not in run.names or at > t_end or any(
-                    w.kind == kind and name in w.targets and abs(w.start - at) <= period + EPS
-                    for w in logged):
+                    w.kind == kind and name in w.targets
+                    and w.start - LOST_LOG_S - EPS <= at <= w.start + period + EPS
+                    for w in logged):  # a kill's window may start at its log's cut, before
                 continue
             end = min(at + dur, t_end) if kind == "pause" else t_end
             out.append(FaultWindow(kind, f"--{kind} {text}", name, (name,), at, end,
