@@ -319,7 +319,7 @@ def _from_options(run: RunData, opts: dict[str, Any], logged: list[FaultWindow],
                 continue
             if name not in run.names or at > t_end or any(
                     w.kind == kind and name in w.targets
-                    and w.start - LOST_LOG_S - EPS <= at <= w.start + period + EPS
+                    and abs(w.start - at) <= LOST_LOG_S + period + EPS
                     for w in logged):  # a kill's window may start at its log's cut, before
                 continue
             end = min(at + dur, t_end) if kind == "pause" else t_end
