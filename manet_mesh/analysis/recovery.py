@@ -114,6 +114,7 @@ class FaultWindow:
     source: str = "events"  # or "run.json": asked for there, never logged
     signal: str = ""
     healed_by: str | None = None  # the restart that ended a kill
+    log_cut: float | None = None  # [s] a killed node's log ends here, before `start`
 
     def label(self) -> str:
         """Short text for reports and plots: `kill antenna-4 @30 s`, `pause antenna-2 @25-37 s`,
@@ -143,7 +144,8 @@ class FaultTimeline:
         """(S,) True at the samples outside every window and its grace [start, end + grace]."""
         out = np.ones(t.shape[0], dtype=bool)
         for w in self.windows:
-            out &= ~((t >= w.start - EPS) & (t <= w.end + self.grace_s + EPS))
+            begin = w.start if w.log_cut is None else min(w.start, w.log_cut)
+            out &= ~((t >= begin - EPS) & (t <= w.end + self.grace_s + EPS))
         return out
 
     def labels(self) -> str:
@@ -292,7 +294,7 @@ def fault_timeline(run: RunData, *, grace: float | None = None) -> FaultTimeline
             if seen.any():
                 first_missing = float(run.t[np.nonzero(seen)[0][-1]]) + step
                 if w.start - LOST_LOG_S <= first_missing < w.start:
-                    w.start = first_missing
+                    w.log_cut = first_missing  # judged from here; timed from the kill
     windows += _from_options(run, opts, windows, t_end)
     windows += _unexplained_losses(run, events, windows, g, t_end)
     for w in windows:
