@@ -103,6 +103,7 @@ class ElectionPort:
         persisted = 0
         if self.is_base and epoch_file.exists():
             persisted = int(epoch_file.read_text().strip() or 0)
+        self.persisted_epoch = persisted  # [1] a restarted base's memory of its epochs
         self.node = ElectionNode(name, kind, params=election_params(names, scenario, options),
                                  persisted_epoch=persisted)
 

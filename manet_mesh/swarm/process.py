@@ -340,7 +340,12 @@ class NodeProcess:
         self.view = view
 
     def follow_commit(self, view: ChainView, how: str) -> None:
-        """Real time: a chain committed by the election is followed from when it arrives."""
+        """Real time: a chain committed by the election is followed from when it arrives.
+        A restarted base never follows an epoch below the one it persisted (a commit of its
+        predecessor's, still gossiped): /chain must rise across its restart."""
+        if (self.is_base and self.election is not None
+                and view.epoch < self.election.persisted_epoch):
+            return
         if self.view is None or view != self.view:
             order = [self.names[i] for i in view.order]
             link = None if view.agent_link is None else self.names[view.agent_link]
