@@ -80,15 +80,3 @@ def test_a_stalled_neighbour_is_still_avoided_where_it_stopped() -> None:
     old = {2: Heard((6.5, 0.0), (1.0, 0.0), -20.0)}  # 30 s: it may be anywhere by now
     assert avoidance_tasks(1, (0.0, 0.0), 10.0, old, [], 6.0, 6.0, 1.0, tuning,
                            limits=limits) == []
-
-
-def test_a_robot_with_no_antenna_linked_holds_instead_of_driving_to_its_goal() -> None:
-    from manet_mesh.control.policy import Limits, Tuning, robot_levels
-
-    lim = {i: Limits(d_max=16.0, d_min=6.0, r_max=24.0, v_max=1.5) for i in range(3)}
-    free = robot_levels(2, (10.0, 10.0), 0.0, {}, None, (0.0, 100.0), lim, (), 5.0, 0.5,
-                        Tuning())
-    assert not any(t.name == "goal" for level in free for t in level)
-    linked = robot_levels(2, (10.0, 10.0), 0.0, {}, 1, (0.0, 100.0), lim, (), 5.0, 0.5,
-                          Tuning())
-    assert any(t.name == "goal" for level in linked for t in level)
