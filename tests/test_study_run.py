@@ -154,8 +154,10 @@ def test_a_dask_local_cluster_gives_the_local_outcomes(tmp_path: Path) -> None:
                              '[grid]\ntc = [0.0, 0.2]\n')
     study = load_study(p)
     local = run_study(study, tmp_path / "local", jobs=2, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
+    # workers as threads of this process (no spawned interpreters): a real scheduler and
+    # client, the same executor; in CI, spawning nannies failed ("Nanny failed to start")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
         remote = run_study(study, tmp_path / "dask", cluster=cluster.scheduler_address,
                            progress=False)
     assert sorted(local.rows) == sorted(remote.rows) and len(local.rows) == 4
