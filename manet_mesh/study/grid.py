@@ -18,7 +18,7 @@ from typing import Any
 
 from manet_mesh.scenario import Scenario
 from manet_mesh.study.spec import Study
-from manet_mesh.swarm.options import OptionError, declared
+from manet_mesh.swarm.options import OptionError, flags
 from manet_mesh.swarm.plan import LaunchPlan, plan_launch
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9.,@+-]+")
@@ -100,18 +100,7 @@ def expand(study: Study) -> list[Run]:
 
 def option_flags(options: Mapping[str, Any]) -> list[str]:
     """The command-line flags that give a run these options (registry spelling)."""
-    by_name = {d.name: d for d in declared()}
-    argv: list[str] = []
-    for name, value in options.items():
-        d = by_name[name]
-        if d.repeatable:
-            for item in value:
-                argv += [d.flag, item]
-        elif d.base_type is bool:
-            argv.append(d.flag if value else "--no-" + d.flag[2:])
-        elif value is not None:
-            argv += [d.flag, repr(value) if isinstance(value, float) else str(value)]
-    return argv
+    return flags(options)
 
 
 def command(run: Run, out_dir: str) -> list[str]:

@@ -309,14 +309,14 @@ def given(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def node_argv(opts: RunOptions) -> list[str]:
-    """The flags that give a node process the same options (every node-scope option, so a
-    node never depends on its own defaults matching the launcher's)."""
+def flags(values: Mapping[str, Any]) -> list[str]:
+    """The command-line flags that give these option values (registry spelling, in
+    declaration order): what a launcher gives its nodes and a study its runs."""
     argv: list[str] = []
     for d in declared():
-        if "node" not in d.spec.scope:
+        if d.name not in values:
             continue
-        v = getattr(opts, d.name)
+        v = values[d.name]
         if d.repeatable:
             for item in v:
                 argv += [d.flag, item]
@@ -325,6 +325,13 @@ def node_argv(opts: RunOptions) -> list[str]:
         elif v is not None:
             argv += [d.flag, repr(v) if isinstance(v, float) else str(v)]
     return argv
+
+
+def node_argv(opts: RunOptions) -> list[str]:
+    """The flags that give a node process the same options (every node-scope option, so a
+    node never depends on its own defaults matching the launcher's)."""
+    return flags({d.name: getattr(opts, d.name) for d in declared()
+                  if "node" in d.spec.scope})
 
 
 def to_json(opts: RunOptions) -> dict[str, Any]:
