@@ -7,7 +7,6 @@ at 4x (about a minute of wall time)."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -19,18 +18,11 @@ from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
 from manet_mesh.swarm.launcher import run_launch
 from manet_mesh.swarm.plan import plan_launch
+from tests.procs import alive
 
 pytestmark = pytest.mark.slow
 
 NEMESIS = "kinds=kill+pause+partition,interval=15,target=one,seed=7"
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_a_nemesis_campaign_keeps_the_election_invariants(tmp_path: Path) -> None:
@@ -58,4 +50,4 @@ def test_a_nemesis_campaign_keeps_the_election_invariants(tmp_path: Path) -> Non
     assert before and after and min(after) > max(before)
     injected = [e for e in report.get("events").extra["counts"] if e == "fault_injected"]
     assert injected
-    assert not [c.proc.pid for c in la.children if _alive(c.proc.pid)]
+    assert not [c.proc.pid for c in la.children if alive(c.proc.pid)]

@@ -5,7 +5,6 @@ and is elected into the chain again."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -23,6 +22,7 @@ from manet_mesh.swarm.restart import (
     validate_restarts,
 )
 from manet_mesh.wire import ChainMsg, SeqFilter
+from tests.procs import alive
 
 NAMES = ["base", "antenna-1", "antenna-2", "agent"]
 
@@ -90,14 +90,6 @@ def test_each_start_numbers_above_every_earlier_start() -> None:
     assert f.accept(fresh) is None  # the restarted process is heard at once
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 @pytest.mark.slow
 def test_a_killed_antenna_restarts_and_is_elected_into_the_chain_again(tmp_path: Path) -> None:
     from manet_mesh.runlog.reader import read_run
@@ -123,7 +115,7 @@ def test_a_killed_antenna_restarts_and_is_elected_into_the_chain_again(tmp_path:
     assert not stale
     pids = json.loads((tmp_path / "pids.json").read_text())
     assert pids["antenna-4"] == la.current("antenna-4").proc.pid
-    assert not [c.proc.pid for c in la.children if _alive(c.proc.pid)]
+    assert not [c.proc.pid for c in la.children if alive(c.proc.pid)]
 
 
 @pytest.mark.slow
@@ -147,4 +139,4 @@ def test_a_restarted_base_commits_above_every_epoch_before_it(tmp_path: Path) ->
     chains = read_node_log(tmp_path / "nodes" / "base.r1.mcap", ["chain"]).leaf("chain")
     assert any(c["order"] for c in chains if c["epoch"] in after)  # it elected a chain again
     assert int((tmp_path / "nodes" / "base.epoch").read_text()) >= max(after)
-    assert not [c.proc.pid for c in la.children if _alive(c.proc.pid)]
+    assert not [c.proc.pid for c in la.children if alive(c.proc.pid)]

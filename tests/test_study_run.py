@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -19,6 +18,7 @@ from manet_mesh.analysis.check import check_run
 from manet_mesh.cli import main
 from manet_mesh.study.load import load_study
 from manet_mesh.study.runner import run_study
+from tests.procs import alive
 
 pytestmark = pytest.mark.slow
 
@@ -98,14 +98,6 @@ def test_a_launch_study_tabulates_what_check_derives(tmp_path: Path) -> None:
     assert (out / "success.png").stat().st_size > 0 and (out / "goal_time.png").exists()
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def test_ctrl_c_keeps_finished_runs_and_resume_runs_only_the_rest(tmp_path: Path) -> None:
     p = study_file(tmp_path, 'mode = "sim"\nseeds = [1, 2, 3, 4]\n[fixed]\nclock = "virtual"\n'
                              'tc = 0.1\n')
@@ -135,7 +127,7 @@ def test_ctrl_c_keeps_finished_runs_and_resume_runs_only_the_rest(tmp_path: Path
             proc.wait()
     assert proc.returncode == 130, text
     assert "--resume" in text
-    assert not _alive(running_pid)  # the run under way was ended, not left behind
+    assert not alive(running_pid)  # the run under way was ended, not left behind
     kept = {r["run_id"] for r in read_csv(out / "runs.csv")}
     assert 1 <= len(kept) < 4
     stamps = {k: (out / "runs" / k / "row.json").stat().st_mtime_ns for k in kept}

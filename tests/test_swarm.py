@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -15,18 +14,9 @@ from manet_mesh.scenario import load_scenario
 from manet_mesh.sim import simulate
 from manet_mesh.swarm.launcher import run_launch
 from manet_mesh.swarm.plan import plan_launch
+from tests.procs import alive
 
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie is gone for our purposes
-    with open(f"/proc/{pid}/stat") as fh:
-        return fh.read().split(")")[-1].split()[0] != "Z"
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +91,7 @@ def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int
     out, _ = lockstep_two_walls
     pids = json.loads((out / "pids.json").read_text())
     assert len(pids) == 9
-    assert not [name for name, pid in pids.items() if _alive(pid)]
+    assert not [name for name, pid in pids.items() if alive(pid)]
 
 
 def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
@@ -117,7 +107,7 @@ def test_realtime_swarm_with_latency_reaches_the_goal(tmp_path: Path) -> None:
     assert report.ok, report.format()
     assert report.get("goals reached in order").passed
     pids = json.loads((tmp_path / "pids.json").read_text())
-    assert not [name for name, pid in pids.items() if _alive(pid)]
+    assert not [name for name, pid in pids.items() if alive(pid)]
     delays = []
     from manet_mesh.runlog.nodelog import read_node_log
 
