@@ -1109,3 +1109,31 @@ def test_an_unchained_report_does_not_hide_the_chained_ones_after_it() -> None:
     seen = (("antenna-4", 1.0, True), ("antenna-2", 3.0, True))
     assert kn.choose_agent_link(seen, ("antenna-1", "antenna-2"), "antenna-1",
                                 rank) == "antenna-2"
+
+
+def test_a_restarted_base_commits_its_first_decision_even_if_equal_to_the_gossiped_chain(
+        ) -> None:
+    """The chain in force, learnt from gossip, carries the predecessor's epoch (4); the new
+    incarnation (persisted 5) commits the same chain under its own epoch, so that /chain
+    rises across the restart; the round after that is unchanged again."""
+    p = params(2, period=1.0)
+    pos = line(2)
+    base = ElectionNode("base", "base", params=p, persisted_epoch=5)
+    gossip = Committed(4, ("antenna-1", "antenna-2"), "antenna-2", True).to_message("antenna-1")
+    base.on_message(gossip, 0.0)
+    assert base.committed is not None and base.committed.epoch == 4
+
+    def rep(epoch: int) -> Report:
+        return Report("antenna-1", "base", epoch, "walk", ("antenna-1", "antenna-2"),
+                      (18.0, 18.0), (("antenna-2", 6.0, True),), True)
+
+    base.on_tick(0.1, pos["base"], table(pos, "base", 0.1), frozenset(pos))
+    base.persisted(6, 0.1)
+    out = base.on_message(rep(6), 0.2)
+    assert _notes(out) == [("chain_committed", "epoch 6: greedy chain of every antenna")]
+    assert out.decision is not None and out.decision.epoch == 6
+    assert out.decision.same_chain(Committed.of(gossip))
+    base.on_tick(1.1, pos["base"], table(pos, "base", 1.1), frozenset(pos))
+    base.persisted(7, 1.1)
+    out = base.on_message(rep(7), 1.2)
+    assert _notes(out) == [("round_unchanged", "epoch 7: greedy chain of every antenna")]

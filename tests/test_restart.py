@@ -128,15 +128,22 @@ def test_a_restarted_base_commits_above_every_epoch_before_it(tmp_path: Path) ->
         "kill": ("base@30",), "restart": ("base@33",)})
     status, la = run_launch(plan, tmp_path)
     assert status == 0
-    def commits(log: str) -> list[int]:
+    def epochs(log: str, kind: str) -> list[int]:
         events = read_node_log(tmp_path / "nodes" / log).events
-        return [int(e["fields"]["epoch"]) for e in events if e["kind"] == "chain_committed"
+        return [int(e["fields"]["epoch"]) for e in events if e["kind"] == kind
                 and e.get("fields", {}).get("epoch") is not None]
 
-    before, after = commits("base.mcap"), commits("base.r1.mcap")
-    assert before and after
-    assert min(after) > max(before)  # the persisted epoch carried over
+    before = epochs("base.mcap", "round_started") + epochs("base.mcap", "chain_committed")
+    rounds_after = epochs("base.r1.mcap", "round_started")
+    assert before and rounds_after
+    # the persisted epoch carried over: every epoch the new incarnation used is above every
+    # one before; it commits its first decision even when the chain in force (learnt from
+    # the nodes' gossip, under its predecessor's epoch) is the same
+    assert min(rounds_after) > max(before)
+    commits_after = epochs("base.r1.mcap", "chain_committed")
+    assert commits_after and min(commits_after) > max(before)
+    # and it follows a chain of its own again
     chains = read_node_log(tmp_path / "nodes" / "base.r1.mcap", ["chain"]).leaf("chain")
-    assert any(c["order"] for c in chains if c["epoch"] in after)  # it elected a chain again
-    assert int((tmp_path / "nodes" / "base.epoch").read_text()) >= max(after)
+    assert chains and chains[-1]["order"], chains[-1:] if chains else "no chain followed"
+    assert int((tmp_path / "nodes" / "base.epoch").read_text()) >= max(rounds_after)
     assert not [c.proc.pid for c in la.children if alive(c.proc.pid)]

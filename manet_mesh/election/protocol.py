@@ -19,7 +19,8 @@ A round of epoch e (docs/election.md has the sequence diagram):
    a round started by a loss or a broken link sends its Probe beside the walk, so that a
    partial walk costs no second pass (the decision is the same; only its time differs);
 5. the agent's link is the chained antenna closest to it (step 4); a decision equal to the
-   chain in force is not committed again (the epoch is spent, nothing changes);
+   chain in force is not committed again (the epoch is spent, nothing changes), unless that
+   chain was committed by a previous incarnation of the base;
 6. a Commit is flooded: every node adopting it broadcasts it once, and repeats its latest
    every `gossip_period`.
 Rounds start every `period`, or sooner (not within `min_gap`) on a membership change, a
@@ -299,6 +300,13 @@ class ElectionNode(NodeCore):
         complete = set(chain) == set(r.members)
         self._commit(r, chain, link, links, complete, False, reason, out, now)
 
+    def _own_epoch(self, c: Committed | None) -> bool:
+        """Committed by this incarnation of the base.  A restarted base learns the chain in
+        force from the nodes' gossip, under an epoch of its predecessor; its first decision
+        is committed even when equal, so that the chain everyone follows (the base's own
+        /chain included) carries an epoch above the persisted one (I2)."""
+        return c is not None and c.epoch > self._persisted_at_start
+
     def _commit(self, r: _Round, order: tuple[str, ...], link: str | None,
                 links: tuple[float, ...], complete: bool, kept: bool, reason: str,
                 out: Output, now: float) -> None:
@@ -307,7 +315,7 @@ class ElectionNode(NodeCore):
                              0.0 if kept else r.margin)
         self.round = None
         self._pending.clear()
-        if decision.same_chain(self.committed):
+        if decision.same_chain(self.committed) and self._own_epoch(self.committed):
             out.events.append(Note("round_unchanged", r.epoch, reason))
             return
         if self._newer_commit(r.epoch):
