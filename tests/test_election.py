@@ -1137,3 +1137,16 @@ def test_a_restarted_base_commits_its_first_decision_even_if_equal_to_the_gossip
     base.persisted(7, 1.1)
     out = base.on_message(rep(7), 1.2)
     assert _notes(out) == [("round_unchanged", "epoch 7: greedy chain of every antenna")]
+
+
+def test_the_first_round_waits_settle_after_the_first_tick_even_with_a_table() -> None:
+    """Real time: the first walk must not miss a neighbour whose first pose is on its way."""
+    p = params(2, settle=0.9)
+    pos = line(2)
+    base = ElectionNode("base", "base", params=p)
+    for now in (0.0, 0.3, 0.89):
+        out = base.on_tick(now, pos["base"], table(pos, "base", now), frozenset(pos))
+        assert _notes(out) == [] and base.round is None
+        assert base.next_due() == pytest.approx(0.9)
+    out = base.on_tick(0.9, pos["base"], table(pos, "base", 0.9), frozenset(pos))
+    assert _notes(out) == [("round_started", "epoch 1: first round")]

@@ -190,11 +190,13 @@ def test_election_params_follow_the_documented_formulas(sc: Scenario) -> None:
         assert (lock.fresh, lock.period, lock.min_gap) == (pytest.approx(3 * T), T, 0.0)
         assert lock.resend == pytest.approx(max(T, 2.5 * hop))
         assert lock.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop))
-        assert lock.gossip_period == 1.0
+        assert lock.gossip_period == 1.0 and lock.settle == 0.0
         for speed in (1.0, 4.0):
             rt = election_params(names, sc, resolve({"clock": "realtime", "tc": tc,
                                                      "jitter": jitter, "speed": speed}))
-            assert rt.margin == pytest.approx(2 * v * (T + (3 * n + 1) * hop))
+            band = min(nd.r_max - nd.d_max for nd in sc.nodes if nd.kind == "antenna")
+            assert rt.margin == pytest.approx(min(2 * v * (T + (3 * n + 1) * hop), band))
+            assert rt.settle == pytest.approx(3 * T + 2 * hop + 2 * PUMP_WAIT * speed)
             assert (rt.fresh, rt.period, rt.min_gap) == (pytest.approx(3 * T), 1.0, T)
             assert rt.resend == pytest.approx(max(0.1, 2.5 * hop + 2 * PUMP_WAIT * speed))
             assert rt.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop))

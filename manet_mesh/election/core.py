@@ -40,6 +40,7 @@ from manet_mesh.election.messages import (
     Token,
     Vec,
 )
+from manet_mesh.election.rtt import RttEstimator
 
 Reliable = Token | Probe | Report
 
@@ -55,6 +56,7 @@ def key_of(msg: Reliable) -> str:
 class _Pending:
     msg: Reliable
     due: float  # next resend [s]
+    sent: float  # first sent [s]
     tries: int = 0
 
 
@@ -76,6 +78,7 @@ class NodeCore:
         self._report_due = -math.inf  # [s]
         self._nonce = 0
         self._relayed: dict[str, int] = {}  # origin -> highest Stretched nonce relayed
+        self.rtt = RttEstimator()  # hop round trips, when params.measured_timers
 
     # -- inputs ------------------------------------------------------------------------------
     def on_tick(self, now: float, own_pos: Vec, neighbours: Mapping[str, Heard],
@@ -97,7 +100,7 @@ class NodeCore:
                                        to=None if p.msg.to is None else str(p.msg.to)))
                 continue
             p.tries += 1
-            p.due = now + self.params.resend
+            p.due = now + self.resend_after()
             out.messages.append(p.msg)
         if self.committed is not None and now + 1e-9 >= self._gossip_due:
             self._gossip_due = now + self.params.gossip_period
@@ -105,6 +108,13 @@ class NodeCore:
         self._watch_link(now, out)
         self._tick_rounds(now, out)
         return out
+
+    def resend_after(self) -> float:
+        """An unacknowledged hop's resend interval [s]: the configured one, lengthened to
+        the measured round trip (election/rtt.py) when `measured_timers`."""
+        if not self.params.measured_timers:
+            return self.params.resend
+        return self.rtt.rto(self.params.resend)
 
     def next_due(self) -> float:
         """The earliest time a timer of this node fires (a resend, the gossip, a round) [s].
@@ -132,6 +142,8 @@ class NodeCore:
                 p = self._pending.get(msg.key)
                 if p is not None and p.msg.to == msg.src:
                     del self._pending[msg.key]
+                    if p.tries == 0 and self.params.measured_timers:
+                        self.rtt.sample(now - p.sent)  # Karn: never from a resent hop
                 return out
             key = key_of(msg)
             ack = Ack(self.name, msg.src, msg.epoch, key)
@@ -166,7 +178,7 @@ class NodeCore:
         self._pending.clear()
 
     def _send(self, msg: Reliable, now: float, out: Output) -> None:
-        self._pending[key_of(msg)] = _Pending(msg, now + self.params.resend)
+        self._pending[key_of(msg)] = _Pending(msg, now + self.resend_after(), now)
         out.messages.append(msg)
 
     def _pred(self, route: tuple[str, ...], me: str) -> str | None:

@@ -231,6 +231,11 @@ class ElectionParams:
     margin: float = 0.0
     stretch_margin: float = 1.0  # a chain link beyond r_max - this is reported [m]
     fresh: float = 1.0  # a neighbour heard longer ago than this is not in range [s]
+    # The base's first round (of the run or of a restarted base) waits this long after its
+    # first tick [s], so that the first walk does not miss a neighbour whose first pose is
+    # still on its way: an antenna left out of the first chain stays out while the kept
+    # chain holds (a partial first chain stalled the robot 8 m short at T_c = 0.25 s).
+    settle: float = 0.0
     period: float = 1.0  # the base starts a round at least this often [s]
     min_gap: float = 0.2  # ... and at most this often, whatever triggers it [s]
     round_timeout: float = 2.0  # a round not decided by then is abandoned [s]
@@ -238,6 +243,9 @@ class ElectionParams:
     max_resends: int = 15  # ... at most this many times [1]
     report_period: float = 0.5  # a member reports a stretched link at most this often [s]
     gossip_period: float = 1.0  # every node repeats its latest commit this often [s]
+    # Lengthen `resend` and `round_timeout` to the hop round trips measured from Acks
+    # (election/rtt.py): real time, where the host adds delay the link model does not know.
+    measured_timers: bool = False
 
     def rank(self, name: str) -> int:
         return self.antennas.index(name) if name in self.antennas else len(self.antennas)

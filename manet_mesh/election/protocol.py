@@ -173,14 +173,16 @@ class ElectionNode(NodeCore):
             elif d > limit - self.params.stretch_margin:
                 self._trigger(f"stretched link {self.name}-{c.order[0]}", now, urgent=False)
         r = self.round
-        if r is not None and now - r.start >= self.params.round_timeout - 1e-9:
+        if r is not None and now - r.start >= self.round_timeout() - 1e-9:
             self._abort(f"timeout in phase {r.phase}", out)
             self._trigger("retry after timeout", now)
         if self.round is not None:
             return
         if self._first_tick is None:
             self._first_tick = now
-        if not self.view.table and now - self._first_tick < self.params.fresh - 1e-9:
+        waited = now - self._first_tick
+        if (waited < self.params.settle - 1e-9
+                or (not self.view.table and waited < self.params.fresh - 1e-9)):
             return  # start-up: give the neighbours' first poses a chance to arrive
         since = now - self._last_start
         if (since >= self.params.period - 1e-9
@@ -188,12 +190,23 @@ class ElectionNode(NodeCore):
                 or (self._soft is not None and since >= self.params.report_period - 1e-9)):
             self._start(now, self._reason or self._soft or "period", out)
 
+    def round_timeout(self) -> float:
+        """When a round is abandoned [s]: the configured timeout, lengthened when
+        `measured_timers` to 3 (3n + 1) one-way hops of the measured round trip (half the
+        resend interval: srtt / 2 + 2 rttvar), the same formula the configured value uses
+        with the modelled T_c + jitter (swarm/electionport.py)."""
+        configured = self.params.round_timeout
+        if not self.params.measured_timers or self.rtt.srtt is None:
+            return configured
+        hops = 3 * len(self.params.antennas) + 1
+        return max(configured, 3.0 * hops * self.rtt.rto(0.0) / 2.0)
+
     def _rounds_due(self) -> float:
         if self.role != "base":
             return math.inf
         r = self.round
         if r is not None:
-            return r.start + self.params.round_timeout
+            return r.start + self.round_timeout()
         if self._first_tick is None:
             return -math.inf  # not ticked yet
         due = self._last_start + self.params.period
@@ -201,7 +214,9 @@ class ElectionNode(NodeCore):
             due = min(due, self._last_start + self.params.min_gap)
         if self._soft is not None:
             due = min(due, self._last_start + self.params.report_period)
-        return max(due, self._first_tick + self.params.fresh) if not self.view.table else due
+        settle = self._first_tick + self.params.settle
+        return max(due, settle, self._first_tick + self.params.fresh) if not self.view.table \
+            else max(due, settle)
 
     def _start(self, now: float, reason: str, out: Output) -> None:
         epoch = self._next_epoch()

@@ -46,6 +46,26 @@ Vec = tuple[float, float]
 PUMP_WAIT = 0.01
 
 
+def walk_margin(sc: Scenario, lockstep: bool, hop: float) -> float:
+    """How far inside r_max a walk picks a new link [m] (ElectionParams.margin).
+
+    The drift the two ends can make before the new chain is in force: a step in lockstep
+    (the supervisor's margin, so that both decide alike), a step and a round, (3n + 1) hops
+    of `hop` [s], on the other clocks.  Capped at the comfort band r_max - d_max: a walk
+    must be able to pick a link as long as the ones the controller keeps (d_max), or a
+    stretched chain could never be walked again, not even along its own links, and the
+    robot stalls with a partial chain (at T_c = 0.25 s the uncapped bound, 17.4 m on
+    two-walls, left a reach of 6.6 m).  Above the cap the margin no longer covers the
+    worst-case drift; a link that drifted out of range is reported broken by its member and
+    starts an urgent round (docs/election.md, "Transition").
+    """
+    v_max = max(nd.v_max for nd in sc.nodes)  # [m/s]
+    drift = 2.0 * v_max * (sc.T if lockstep else sc.T + (3 * sc.n_antennas + 1) * hop)  # [m]
+    band = min((nd.r_max - nd.d_max for nd in sc.nodes if nd.kind == "antenna"),
+               default=0.0)  # [m]
+    return min(drift, max(0.0, band))
+
+
 def election_params(names: Sequence[str], scenario: Scenario, options: RunOptions
                     ) -> ElectionParams:
     """The protocol's timing and margins for this run (both clocks)."""
@@ -53,18 +73,17 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
     lockstep = options.clock == "lockstep"
     # virtual time has no pump: a node handles a delivery at its exact sim time
     pump = 0.0 if options.clock == "virtual" else 2.0 * PUMP_WAIT * options.speed  # [sim s]
-    v_max = max(n.v_max for n in sc.nodes)  # [m/s]
     hop = lk.tc + lk.jitter  # [s]
     n = sc.n_antennas
     return ElectionParams(
         base="base", antennas=tuple(names[1:-1]), agent="agent",
         r_max={nd.name: nd.r_max for nd in sc.nodes},
-        # a new chain's links stay clear of r_max by what the two ends can drift before it
-        # is in force: a step in lockstep (the supervisor's margin, so that both decide
-        # alike), a step and a round in real time; the run's first chain is walked at r_max,
-        # as the supervisor's (ElectionParams.margin)
-        margin=2.0 * v_max * (sc.T if lockstep else sc.T + (3 * n + 1) * hop),
+        margin=walk_margin(sc, lockstep, hop),
         fresh=3.0 * sc.T,
+        # real time: the nodes start within a few ms of an agreed instant and their first
+        # poses take a link delay and the middleware's; in lockstep and virtual time every
+        # pose of an instant is handed over at the same key, so there is no race
+        settle=(3.0 * sc.T + 2.0 * hop + pump) if options.clock == "realtime" else 0.0,
         # lockstep: a round at every step, like the supervisor's decision per step
         period=sc.T if lockstep else 1.0,
         min_gap=0.0 if lockstep else sc.T,
@@ -74,7 +93,9 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
         resend=(max(sc.T, 2.5 * hop) if lockstep
                 else max(0.1, 2.5 * hop + pump)),
         round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop),
-        gossip_period=1.0)
+        gossip_period=1.0,
+        # only real time has delays the link model does not know (the host's)
+        measured_timers=options.clock == "realtime")
 
 
 class ElectionPort:
