@@ -16,12 +16,13 @@ import pytest
 from manet_mesh.network.link import Degrade, LinkModel, LinkParams, Partition
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import ScenarioError, load_scenario
-from manet_mesh.swarm.faultfile import load_fault_file
+from manet_mesh.swarm.faultfile import load_fault_file, load_schedule
 from manet_mesh.swarm.faults import Fault, parse_fault, validate
 from manet_mesh.swarm.inmemory import InMemorySwarm
-from manet_mesh.swarm.nemesis import draw, parse_nemesis
+from manet_mesh.swarm.nemesis import draw, draw_campaign, parse_nemesis
 from manet_mesh.swarm.options import OptionError
 from manet_mesh.swarm.plan import plan_launch
+from manet_mesh.swarm.restart import Restart
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("base", "antenna-1", "antenna-2", "antenna-3", "agent")
@@ -282,6 +283,45 @@ duration = 10
         plan_launch(sc, {"clock": "virtual", "faults": str(path)})
 
 
+def test_a_schedule_file_restarts_nodes_and_names_a_bad_restart(tmp_path: Path) -> None:
+    path = tmp_path / "restart.toml"
+    path.write_text('''
+[[faults]]
+kind = "kill"
+node = "antenna-4"
+at = 30
+
+[[faults]]
+kind = "restart"
+node = "antenna-4"
+at = 45
+''')
+    sc = load_scenario("two-walls")
+    names = [n.name for n in sc.nodes]
+    faults, restarts = load_schedule(path, names, 100.0)
+    assert [f.spec() for f in faults] == ["--kill antenna-4@30"]
+    assert restarts == [Restart("antenna-4", 45.0)] and "faults[1]" in restarts[0].origin
+    plan = plan_launch(sc, {"clock": "realtime", "faults": str(path)})
+    assert plan.restarts == (Restart("antenna-4", 45.0),)
+    assert [f.spec() for f in plan.faults] == ["--kill antenna-4@30"]
+    with pytest.raises(OptionError, match=r"restart.toml: faults\[1\]: --restart antenna-4@45: "
+                       r"--restart needs --clock realtime"):
+        plan_launch(sc, {"clock": "virtual", "faults": str(path)})
+    bad = tmp_path / "bad-restart.toml"
+    bad.write_text('''
+[[faults]]
+kind = "restart"
+node = "antenna-9"
+at = 45
+duration = 3
+''')
+    with pytest.raises(ScenarioError) as err:
+        load_schedule(bad, names, 100.0)
+    text = str(err.value)
+    assert "faults[0].node" in text and "'antenna-9' is not a node" in text
+    assert "faults[0].duration" in text  # a restart has no duration
+
+
 # -- the nemesis ------------------------------------------------------------------------------
 def test_the_nemesis_is_reproducible_healed_in_turn_and_before_the_end() -> None:
     names = [n.name for n in load_scenario("two-walls").nodes]
@@ -302,6 +342,28 @@ def test_the_nemesis_is_reproducible_healed_in_turn_and_before_the_end() -> None
     lock = plan_launch(sc, {"duration": 120.0, "chain": "supervisor", "nemesis": spec})
     virt = plan_launch(sc, {"duration": 120.0, "clock": "virtual", "nemesis": spec})
     assert lock.faults == virt.faults and len(lock.faults) >= 3
+
+
+def test_a_nemesis_restart_is_a_kill_healed_by_a_respawn() -> None:
+    sc = load_scenario("two-walls")
+    names = [n.name for n in sc.nodes]
+    spec = "kinds=restart+pause,interval=12,target=one,seed=5"
+    faults, restarts = draw_campaign(parse_nemesis(spec), names, 150.0)
+    kills = [f for f in faults if f.kind == "kill"]
+    assert kills and len(kills) == len(restarts)
+    for k, r in zip(kills, restarts, strict=True):
+        assert r.node == k.node and r.at > k.at  # down for a while, then back
+        later = [f for f in faults if f.at > k.at]
+        assert all(f.at >= r.at for f in later)  # healed before the next fault
+    assert max(r.at for r in restarts) <= 150.0 - 12.0
+    # the restarted antennas stay targets: with 7 antennas and no permanent kill, the draw
+    # goes on to the end of the run
+    assert len(kills) + len([f for f in faults if f.kind == "pause"]) >= 6
+    assert draw_campaign(parse_nemesis(spec), names, 150.0) == (faults, restarts)
+    plan = plan_launch(sc, {"clock": "realtime", "duration": 150.0, "nemesis": spec})
+    assert plan.restarts == tuple(restarts)
+    with pytest.raises(OptionError, match=r"--nemesis .*--restart needs --clock realtime"):
+        plan_launch(sc, {"clock": "virtual", "duration": 150.0, "nemesis": spec})
 
 
 @pytest.mark.parametrize(("text", "says"), [

@@ -1,7 +1,7 @@
 """`--faults FILE.toml`: a schedule of faults in a file, validated like a scenario.
 
     [[faults]]
-    kind = "partition"             # kill | pause | partition | degrade
+    kind = "partition"             # kill | pause | partition | degrade | restart
     groups = [["base", "antenna-1", "antenna-2"], ["*"]]
     at = 30.0                      # [sim s]
     duration = 10.0                # [sim s] (pause, partition, degrade)
@@ -19,11 +19,16 @@
     node = "antenna-4"
     at = 90.0
 
+    [[faults]]
+    kind = "restart"               # real time: respawn it (a running node is killed first)
+    node = "antenna-4"
+    at = 100.0
+
 Every problem of the file is reported at once, each naming the entry and the field
 (`faults[2].at`), as scenario files are (manet_mesh/scenario.py ScenarioError): unknown keys
 (with a did-you-mean), a missing or wrong-typed field, a node not in the scenario, a time past
 the run's end.  Overlaps between entries are refused by faults.validate, naming the entry.
-The entries become the same Fault objects as the flags.
+The entries become the same Fault (and Restart) objects as the flags.
 """
 
 from __future__ import annotations
@@ -40,11 +45,18 @@ from manet_mesh.swarm.faults import (
     check_groups,
     resolve_link,
 )
+from manet_mesh.swarm.restart import Restart
 from manet_mesh.tomlfields import UNUSABLE, Fields, Problem
 
 
 def load_fault_file(path: str | Path, names: Sequence[str], duration: float) -> list[Fault]:
     """The file's faults for a run of this roster and length [s]; ScenarioError otherwise."""
+    return load_schedule(path, names, duration)[0]
+
+
+def load_schedule(path: str | Path, names: Sequence[str], duration: float
+                  ) -> tuple[list[Fault], list[Restart]]:
+    """The file's faults and restarts (which the launcher carries out, not the nodes)."""
     source = str(path)
     doc = read_toml(Path(path))
     problems: list[Problem] = []
@@ -52,20 +64,24 @@ def load_fault_file(path: str | Path, names: Sequence[str], duration: float) -> 
     entries = top.table_list("faults")
     top.done()
     out: list[Fault] = []
+    restarts: list[Restart] = []
     for i, fe in enumerate(entries or []):
         f = _entry(fe, names, duration, f"{source}: faults[{i}]")
         fe.done()
-        if f is not None:
+        if isinstance(f, Restart):
+            restarts.append(f)
+        elif f is not None:
             out.append(f)
     if entries is not None and not entries and not problems:
         problems.append(("faults", "no [[faults]] entry"))
     if problems:
         raise ScenarioError(source, problems[0][0], problems[0][1], problems=problems)
-    return out
+    return out, restarts
 
 
-def _entry(fe: Fields, names: Sequence[str], duration: float, origin: str) -> Fault | None:
-    kind = fe.string("kind", choices=FAULT_KINDS)
+def _entry(fe: Fields, names: Sequence[str], duration: float, origin: str
+           ) -> Fault | Restart | None:
+    kind = fe.string("kind", choices=(*FAULT_KINDS, "restart"))
     at = fe.number("at", lo=0.0)
     if at is not None and at > duration:
         fe.problem("at", f"{at:g} s is after the run's end ({duration:g} s)")
@@ -75,6 +91,13 @@ def _entry(fe: Fields, names: Sequence[str], duration: float, origin: str) -> Fa
             fe.raw(key, None)  # known keys: only the kind is reported
         return None
     dur = 0.0
+    if kind == "restart":
+        node = fe.string("node")
+        if node is not None and node not in names:
+            fe.problem("node", f"{node!r} is not a node of the scenario ({', '.join(names)})")
+            node = None
+        return Restart(node, at, origin=origin) if node is not None and at is not None \
+            else None
     if kind != "kill":
         d = fe.number("duration", lo=0.0, strict_lo=True)
         if d is not None and at is not None and kind != "pause" and at + d > duration + 1e-9:

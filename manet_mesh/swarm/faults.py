@@ -251,11 +251,12 @@ def link_boundaries(faults: Sequence[Fault]) -> list[tuple[float, str, Fault]]:
 
 
 def validate(faults: Sequence[Fault], names: Collection[str], *, clock: str,
-             duration: float) -> None:
-    """Refuse a schedule that cannot be carried out, before any process starts."""
+             duration: float, revived: Sequence[tuple[str, float]] = ()) -> None:
+    """Refuse a schedule that cannot be carried out, before any process starts.
+    `revived`: (node, T) of each restart, after which a killed node can be killed again."""
     roster = list(names)
     killed: dict[str, float] = {}
-    for f in faults:
+    for f in sorted(faults, key=lambda f: f.at):
         if f.kind in PROCESS_KINDS and f.node not in names:
             raise ValueError(f"{f.label()}: {f.node!r} is not a node of the scenario "
                              f"({', '.join(names)})")
@@ -270,7 +271,9 @@ def validate(faults: Sequence[Fault], names: Collection[str], *, clock: str,
                              "lockstep every node waits for the paused one, so sim time "
                              "stops with it)")
         if f.kind == "kill":
-            if f.node in killed:
+            before = killed.get(f.node)
+            if before is not None and not any(
+                    n == f.node and before < t <= f.at for n, t in revived):
                 raise ValueError(f"{f.label()}: {f.node} is already killed at "
                                  f"{killed[f.node]:g} s")
             killed[f.node] = f.at

@@ -9,15 +9,16 @@ would not heal `margin` seconds (default: one interval) before the run's end, so
 is healed before the end.
 
 Targets (`target`): how many nodes one fault takes.
-- kill and pause: antennas only (the base holds the chain's epoch, the agent is the
+- kill, restart and pause: antennas only (the base holds the chain's epoch, the agent is the
   mission), `one` = 1, `minority` = the most antennas below half of them, `majority` = the
   fewest above half; never an antenna already killed.
 - partition: a group of that many nodes, of the whole roster (base and agent included),
   cut off from the others (`*`): `one` isolates one node.
 
-A kill is permanent: there is no restart here (a restart fault may heal kills once it
-exists).  Killed antennas are never targeted again, and a kill that would leave no antenna
-alive is drawn as another kind.
+A kill is permanent; a `restart` is a kill healed by a respawn (real time only): SIGKILL at
+T, `--restart` at T + length, after which the antenna is a target again.  Killed antennas
+are never targeted again, and a kill or restart that would leave no antenna alive is drawn
+as another kind.
 
 Determinism: the schedule is a function of (spec, roster, run length) only, through
 `random.Random(seed)` (Mersenne Twister, stable across platforms and Python versions for int
@@ -32,8 +33,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from manet_mesh.swarm.faults import Fault
+from manet_mesh.swarm.restart import Restart
 
-NEMESIS_KINDS: tuple[str, ...] = ("kill", "pause", "partition")
+NEMESIS_KINDS: tuple[str, ...] = ("kill", "pause", "partition", "restart")
 TARGETS: tuple[str, ...] = ("one", "minority", "majority")
 KEYS: tuple[str, ...] = ("kinds", "interval", "target", "seed", "duration", "start", "margin")
 
@@ -119,6 +121,12 @@ def _count(target: str, n: int) -> int:
 
 def draw(nem: Nemesis, names: Sequence[str], run_end: float) -> list[Fault]:
     """The campaign's faults for this roster (base first, agent last) and run length [s]."""
+    return draw_campaign(nem, names, run_end)[0]
+
+
+def draw_campaign(nem: Nemesis, names: Sequence[str], run_end: float
+                  ) -> tuple[list[Fault], list[Restart]]:
+    """The campaign: its faults (the nodes' and the launcher's kills) and its restarts."""
     rng = random.Random(nem.seed)
     antennas = [n for n in names[1:-1]]
     alive = list(antennas)
@@ -127,12 +135,13 @@ def draw(nem: Nemesis, names: Sequence[str], run_end: float) -> list[Fault]:
     margin = nem.margin if nem.margin is not None else nem.interval
     origin = f"--nemesis {nem.spec()}"
     out: list[Fault] = []
+    restarts: list[Restart] = []
     while True:
         at = round(t + rng.uniform(0.5, 1.5) * nem.interval, 3)
         length = round(rng.uniform(0.5, 1.5) * mean_len, 3)
         kind = rng.choice(nem.kinds)
-        if kind == "kill" and len(alive) - _count(nem.target, len(alive)) < 1:
-            others = [k for k in nem.kinds if k != "kill"]
+        if kind in ("kill", "restart") and len(alive) - _count(nem.target, len(alive)) < 1:
+            others = [k for k in nem.kinds if k not in ("kill", "restart")]
             if not others:
                 break  # nothing left to kill
             kind = rng.choice(others)
@@ -152,7 +161,10 @@ def draw(nem: Nemesis, names: Sequence[str], run_end: float) -> list[Fault]:
                 if kind == "kill":
                     out.append(Fault("kill", node, at, origin=origin))
                     alive.remove(node)
+                elif kind == "restart":  # down for `length`, then back (and a target again)
+                    out.append(Fault("kill", node, at, origin=origin))
+                    restarts.append(Restart(node, heal, origin=origin))
                 else:
                     out.append(Fault("pause", node, at, length, origin=origin))
         t = heal
-    return out
+    return out, restarts

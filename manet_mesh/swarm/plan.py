@@ -61,6 +61,21 @@ def run_faults(opts: RunOptions, names: Sequence[str], duration: float) -> tuple
     return tuple(faults)
 
 
+def run_restarts(opts: RunOptions, names: Sequence[str], duration: float
+                 ) -> tuple[Restart, ...]:
+    """Every restart of the run: the flags, the --faults file's, the --nemesis draw's (the
+    launcher carries them out; the nodes never see them)."""
+    from manet_mesh.swarm.faultfile import load_schedule
+    from manet_mesh.swarm.nemesis import draw_campaign, parse_nemesis
+
+    restarts = [parse_restart(r) for r in opts.restart]
+    if opts.faults is not None:
+        restarts += load_schedule(opts.faults, names, duration)[1]
+    if opts.nemesis is not None:
+        restarts += draw_campaign(parse_nemesis(opts.nemesis), names, duration)[1]
+    return tuple(restarts)
+
+
 def link_model(sc: Scenario, opts: RunOptions, faults: Sequence[Fault]) -> LinkModel:
     """The run's radio: its options, the scenario's ranges and walls, the link faults."""
     names = [n.name for n in sc.nodes]
@@ -153,7 +168,9 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
     duration = opts.duration if opts.duration is not None else sc.duration
     try:
         faults = run_faults(opts, [n.name for n in sc.nodes], duration)
-        validate(faults, [n.name for n in sc.nodes], clock=opts.clock, duration=duration)
+        restarts = run_restarts(opts, [n.name for n in sc.nodes], duration)
+        validate(faults, [n.name for n in sc.nodes], clock=opts.clock, duration=duration,
+                 revived=[(r.node, r.at) for r in restarts])
     except ScenarioError:
         raise  # a bad --faults file: named by file and entry, like a scenario
     except ValueError as exc:
@@ -161,7 +178,6 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
     check_clock(faults, opts, sc.T)
     try:
         validate_skews(opts.skew, [n.name for n in sc.nodes], clock=opts.clock)
-        restarts = tuple(parse_restart(r) for r in opts.restart)
         validate_restarts(restarts, faults, [n.name for n in sc.nodes], clock=opts.clock,
                           duration=duration)
     except ValueError as exc:

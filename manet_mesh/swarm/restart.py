@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from manet_mesh.swarm.faults import Fault
 
@@ -30,9 +30,13 @@ from manet_mesh.swarm.faults import Fault
 class Restart:
     node: str
     at: float  # [sim s]
+    origin: str = field(default="", compare=False)  # a file entry, the nemesis; for errors
 
     def spec(self) -> str:
         return f"--restart {self.node}@{self.at:g}"
+
+    def label(self) -> str:
+        return f"{self.origin}: {self.spec()}" if self.origin else self.spec()
 
 
 def parse_restart(text: str) -> Restart:
@@ -56,23 +60,23 @@ def validate_restarts(restarts: Sequence[Restart], faults: Sequence[Fault],
     seen: dict[tuple[str, float], Restart] = {}
     for r in restarts:
         if r.node not in names:
-            raise ValueError(f"{r.spec()}: {r.node!r} is not a node of the scenario "
+            raise ValueError(f"{r.label()}: {r.node!r} is not a node of the scenario "
                              f"({', '.join(names)})")
         if clock != "realtime":
-            raise ValueError(f"{r.spec()}: --restart needs --clock realtime (in lockstep every "
+            raise ValueError(f"{r.label()}: --restart needs --clock realtime (in lockstep every "
                              "node waits for every member at every step, and the virtual "
                              "clock admits no new member: neither has a join protocol yet)")
         if r.at <= 0.0 or r.at >= duration:
-            raise ValueError(f"{r.spec()}: T = {r.at:g} s must be inside the run "
+            raise ValueError(f"{r.label()}: T = {r.at:g} s must be inside the run "
                              f"(0, {duration:g}) s")
         if (r.node, r.at) in seen:
-            raise ValueError(f"{r.spec()}: given twice")
+            raise ValueError(f"{r.label()}: given twice")
         seen[(r.node, r.at)] = r
         for f in faults:
             if f.node == r.node and f.kind == "pause" and f.at <= r.at <= f.at + f.duration:
-                raise ValueError(f"{r.spec()}: {r.node} is paused then ({f.spec()})")
+                raise ValueError(f"{r.label()}: {r.node} is paused then ({f.spec()})")
             if f.node == r.node and f.kind == "kill" and f.at == r.at:
-                raise ValueError(f"{r.spec()}: {f.spec()} at the same time; a restart of a "
+                raise ValueError(f"{r.label()}: {f.spec()} at the same time; a restart of a "
                                  "running node kills it first")
 
 
