@@ -1,4 +1,5 @@
-"""Issue 11, item 7: a seeded nemesis campaign on real processes, plus a base restart, and
+"""Issue 11, item 7: a seeded nemesis campaign on real processes (kill, pause, partition and
+an antenna's restart), plus a base restart, and
 the election's invariants judged from the logs alone: epochs strictly increase across the
 base's restart, every node follows one chain per epoch and never an epoch older than one it
 followed (analysis/chains.py), and no process is left at the end.  Bounded: 120 s of sim time
@@ -22,7 +23,7 @@ from tests.procs import alive
 
 pytestmark = pytest.mark.slow
 
-NEMESIS = "kinds=kill+pause+partition,interval=15,target=one,seed=7"
+NEMESIS = "kinds=kill+pause+partition+restart,interval=15,target=one,seed=3"
 
 
 def test_a_nemesis_campaign_keeps_the_election_invariants(tmp_path: Path) -> None:
@@ -31,6 +32,8 @@ def test_a_nemesis_campaign_keeps_the_election_invariants(tmp_path: Path) -> Non
         "nemesis": NEMESIS, "kill": ("base@50",), "restart": ("base@53",)})
     kinds = {f.kind for f in plan.faults}
     assert {"kill", "pause", "partition"} <= kinds  # the campaign drew every kind
+    revived = [r.node for r in plan.restarts if r.node != "base"]
+    assert revived  # ... and a restart of an antenna
     status, la = run_launch(plan, tmp_path)
     assert status == 0
     merge_run(tmp_path, extra_events=la.events)
@@ -46,6 +49,10 @@ def test_a_nemesis_campaign_keeps_the_election_invariants(tmp_path: Path) -> Non
         return [int(e["fields"]["epoch"]) for e in read_node_log(tmp_path / "nodes" / log).events
                 if e["kind"] == "chain_committed" and e.get("fields", {}).get("epoch") is not None]
 
+    for name in revived:  # the restarted antenna came back as a new incarnation
+        assert (tmp_path / "nodes" / f"{name}.r1.mcap").exists()
+        assert any(e["kind"] == "node_rejoined" and e["node"] == name
+                   for e in read_node_log(tmp_path / "nodes" / f"{name}.r1.mcap").events)
     before, after = commits("base.mcap"), commits("base.r1.mcap")
     assert before and after and min(after) > max(before)
     injected = [e for e in report.get("events").extra["counts"] if e == "fault_injected"]

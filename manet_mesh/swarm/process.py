@@ -226,7 +226,10 @@ class NodeProcess:
                 self.adopt(msg)
         elif isinstance(msg, Bye):
             self.said_bye.add(msg.src)
-            self.log.event(self.node_t(), self.cfg.name, "peer_bye",
+            # virtual time reads a control-plane message at the start of the window after
+            # it, which depends on the windows: stamped with its send time instead
+            self.log.event(msg.t_send if self.virtual else self.node_t(), self.cfg.name,
+                           "peer_bye",
                            f"{msg.src} left: {msg.reason}", peer=msg.src, reason=msg.reason)
 
     def _election_inbound(self, item: Inbound, sent_key: tuple[float, int] | None) -> None:

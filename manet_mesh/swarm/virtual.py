@@ -164,8 +164,12 @@ class VirtualAgenda:
             proc.lose(n)
         for n in g.back:
             proc.regain(n)
-        for n in g.left:
-            proc.live.pop(n, None)
+        # g.left (members that finished) changes nothing here: a member finishes only in the
+        # run's last period, where a departure is the end of the run and the peer stays a
+        # member (SwarmNode.lose, as in real time).  Applying it at this window's start made
+        # the run depend on the windows: which grant names a finished member depends on how
+        # far the window it finished in reached (the lookahead), and a changed alive set
+        # ticks the election (tests/test_virtual.py::test_the_windows_do_not_change_the_run).
         if self.paused:
             self._resume(t)
         bound = g.bound
