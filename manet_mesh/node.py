@@ -134,14 +134,15 @@ class Node:
                               self.limits, sc.obstacles, sc.agent.clearance, sc.gain, self.tuning)
         sol: Solution = solve(levels, self.pos, self.v_max)
         speed = math.hypot(*sol.v)
-        held = "keep-attached" in sol.active and goal is not None
+        unlinked = chain.agent_link is None and sc.n_antennas > 0
+        held = ("keep-attached" in sol.active or unlinked) and goal is not None
         self.slow_steps = self.slow_steps + 1 if held and speed < WAIT_SPEED else 0
         if not self.waiting and self.slow_steps >= WAIT_STEPS:
             self.waiting = True
             link = chain.agent_link
             if link is None:
                 events.append(make_event(t, self.name, EventKind.AGENT_WAITING,
-                                         "held by its comfort zone, no antenna link"))
+                                         "no antenna is linked to it: holding until one is"))
             else:
                 antenna = sc.nodes[link].name
                 events.append(make_event(t, self.name, EventKind.AGENT_WAITING,

@@ -80,3 +80,26 @@ def test_a_stalled_neighbour_is_still_avoided_where_it_stopped() -> None:
     old = {2: Heard((6.5, 0.0), (1.0, 0.0), -20.0)}  # 30 s: it may be anywhere by now
     assert avoidance_tasks(1, (0.0, 0.0), 10.0, old, [], 6.0, 6.0, 1.0, tuning,
                            limits=limits) == []
+
+
+def test_a_robot_no_antenna_is_linked_to_holds_and_says_why() -> None:
+    """An empty elected chain (agent_link None) must not let the robot drive off out of
+    reach: it holds still, reports agent_waiting with the reason, and drives again as soon
+    as a chain links an antenna to it."""
+    from manet_mesh.node import WAIT_STEPS, ChainView, Node
+    from manet_mesh.scenario import load_scenario
+
+    sc = load_scenario("two-walls")
+    agent = Node(len(sc.nodes) - 1, sc, (0.0, 10.0))
+    antenna = 1
+    agent.hear(antenna, (0.0, 0.0), (0.0, 0.0), 0.0)
+    unlinked = ChainView(5, (), None)
+    events = []
+    for k in range(WAIT_STEPS + 1):
+        out = agent.control(k * sc.T, unlinked)
+        assert out.vel == (0.0, 0.0) and "goal" not in out.active
+        events += out.events
+    assert [e.kind for e in events] == ["agent_waiting"]
+    assert "no antenna is linked" in events[0].detail
+    out = agent.control((WAIT_STEPS + 1) * sc.T, ChainView(6, (antenna,), antenna))
+    assert math.hypot(*out.vel) > 0.1 and "goal" in out.active

@@ -9,6 +9,7 @@ The launched cases (slow) run real processes over Zenoh, once beside CPU-bound p
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import signal
@@ -229,9 +230,18 @@ def test_sim_virtual_and_diff_from_the_command_line(tmp_path: Path,
 
 
 # -- real processes -------------------------------------------------------------------------
-def _launch(out: Path, *args: str) -> int:
-    cmd = [sys.executable, "-m", "manet_mesh.cli", "launch", "two-walls", "--clock", "virtual",
-           "--no-plots", "--progress", "none", "--out", str(out), *args]
+def _sources() -> str:
+    """A digest of the code a process started from ROOT runs (manet_mesh and agents)."""
+    h = hashlib.blake2b()
+    for f in sorted([*ROOT.glob("manet_mesh/**/*.py"), *ROOT.glob("agents/*.py")]):
+        h.update(f.relative_to(ROOT).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
+def _launch(out: Path, *args: str, command: str = "launch") -> int:
+    extra = ["--progress", "none"] if command == "launch" else []
+    cmd = [sys.executable, "-m", "manet_mesh.cli", command, "two-walls", "--clock", "virtual",
+           "--no-plots", *extra, "--out", str(out), *args]
     proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
@@ -256,6 +266,7 @@ def test_launched_virtual_run_equals_one_process_even_under_load(tmp_path: Path)
     """`launch --clock virtual` beside CPU-bound processes (3 on 2 cores), with a kill:
     every node log equals the one-process run's."""
     args = ["--tc", "0.4", "--loss", "0.05", "--duration", "30", "--kill", "antenna-4@15"]
+    sources = _sources()
     hogs = _hogs(3)
     try:
         code = _launch(tmp_path / "launched", *args)
@@ -265,8 +276,11 @@ def test_launched_virtual_run_equals_one_process_even_under_load(tmp_path: Path)
             h.wait()
     assert code in (0, 1), (tmp_path / "launched.log").read_text()[-3000:]
     assert "virtual clock:" in (tmp_path / "launched.log").read_text()
-    assert main(["sim", "two-walls", "--clock", "virtual", *args, "--no-plots",
-                 "--out", str(tmp_path / "des")]) in (0, 1)
+    # the one-process run in a process of its own too, from the same files: this test
+    # process imported its modules when the suite started, and a tree edited since (CI on a
+    # working copy) made it compare two versions of the code, not the two drivers
+    assert _launch(tmp_path / "des", *args, command="sim") in (0, 1)
+    assert _sources() == sources, "the sources changed during the test: not one program"
     assert differences(tmp_path / "launched", tmp_path / "des") == []
     pids = [int(p) for p in __import__("json").loads(
         (tmp_path / "launched" / "pids.json").read_text()).values()]

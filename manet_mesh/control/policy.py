@@ -278,7 +278,9 @@ def robot_levels(
     levels: list[list[Task]] = [
         avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
                         own.d_min * tuning.agent_yield, limits)]
-    if attached is not None and attached in known:
+    if attached is None:  # the chain links no antenna to it: a robot waits for one (the
+        return levels      # elected chain was empty), it does not drive off out of reach
+    if attached in known:
         hi = min(own.d_max, limits[attached].d_max) - tuning.anchor_margin
         levels.append([link_task("keep-attached", me, attached, known[attached], hi, gain)])
     if goal is not None:
