@@ -299,5 +299,5 @@ def test_a_virtual_kill_of_antenna_4_has_finite_detect_and_recover(tmp_path: Pat
     check = json.loads((tmp_path / "check.json").read_text())
     assert check["recovery"]["summary"]["recover_s_median"] == row["recover_s"]
     assert set(check["outcomes"]) == {"success", "goal_time_s", "bridge_fraction",
-                                      "min_body_distance_m", "epochs"}
+                                      "min_body_distance_m", "epochs", "slack_wait_s"}
 

@@ -48,6 +48,7 @@ from manet_mesh.analysis.series import (
     wall_distances,
     walls,
 )
+from manet_mesh.analysis.slack import SLACK_M, STALL_S, slack_waits
 from manet_mesh.events import EventKind
 from manet_mesh.geometry import moves_cross_segments, segments_cross
 from manet_mesh.runlog.reader import RunData, read_run
@@ -353,6 +354,27 @@ def _check_goals(run: RunData, human: bool) -> Check:
     )
 
 
+def _check_slack_waits(run: RunData, timeline: FaultTimeline, human: bool) -> Check:
+    """Issue 12: the robot must not stall while the chain in force has length to give
+    (analysis/slack.py); judged outside fault windows, where a wait may be the fault's."""
+    name = "robot stalled with spare chain"
+    if human:
+        return Check(name, True, "human agent: not judged", informational=True)
+    judged = timeline.judged(run.t) if timeline.windows else None
+    waits = slack_waits(run, judged)
+    extra = {"intervals": [w.to_dict() for w in waits], "slack_m": SLACK_M,
+             "stall_s": STALL_S}
+    if not waits:
+        return Check(name, True, f"no wait with more than {SLACK_M:g} m of chain slack",
+                     worst=0.0, extra=extra)
+    longest = max(waits, key=lambda w: w.duration)
+    stalled = longest.duration > STALL_S
+    detail = (f"{len(waits)} wait(s) with more than {SLACK_M:g} m of chain slack, longest "
+              f"{longest.describe()}" + (f"; longer than {STALL_S:g} s" if stalled else ""))
+    return Check(name, not stalled, detail, worst=longest.duration, t_worst=longest.start,
+                 extra=extra)
+
+
 def _check_chains(run: RunData) -> Check:
     """/chain epochs strictly increase; in a swarm run, every node log agrees per epoch."""
     name = "chain epochs"
@@ -409,6 +431,7 @@ def check_run(run_dir: Path | str | RunData, *, tolerance: float = TOLERANCE,
         *_check_speeds(run),
         _check_crossings(run),
         _check_goals(run, human),
+        _check_slack_waits(run, timeline, human),
         _check_chains(run),
         _events_info(run),
     ]
@@ -470,7 +493,9 @@ def run_outcomes(run: RunData, checks: list[Check]) -> dict[str, Any]:
       agent state counts as broken, as in the bridge check);
     - min_body_distance_m: closest approach of an antenna to any other body [m] (None: never
       two bodies at once);
-    - epochs: distinct /chain epochs in force during the run."""
+    - epochs: distinct /chain epochs in force during the run;
+    - slack_wait_s: the longest wait with more than 3 m of chain slack [s] (analysis/slack.py;
+      0 for none or a human agent)."""
     by_name = {c.name: c for c in checks}
     goals = by_name["goals reached in order"]
     s = run.pos.shape[0]
@@ -489,6 +514,7 @@ def run_outcomes(run: RunData, checks: list[Check]) -> dict[str, Any]:
         "bridge_fraction": float(held.mean()) if s else 0.0,
         "min_body_distance_m": closest,
         "epochs": len({int(c["epoch"]) for c in run.chains}),
+        "slack_wait_s": float(by_name["robot stalled with spare chain"].worst or 0.0),
     }
 
 

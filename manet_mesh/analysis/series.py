@@ -126,7 +126,7 @@ def chain_links(chain: dict[str, Any] | None) -> list[tuple[str, str]]:
     return pairs
 
 
-def _chain_rows(run: RunData) -> list[tuple[dict[str, Any], NDArray[np.intp]]]:
+def chain_rows(run: RunData) -> list[tuple[dict[str, Any], NDArray[np.intp]]]:
     """Each /chain record with the sample rows it was in force at (latest at or before)."""
     if not run.chains or run.pos.shape[0] == 0:
         return []
@@ -136,7 +136,7 @@ def _chain_rows(run: RunData) -> list[tuple[dict[str, Any], NDArray[np.intp]]]:
             for ci in np.unique(which[which >= 0])]
 
 
-def _lengths(run: RunData, a: str, b: str, rows: NDArray[np.intp]) -> FloatArray | None:
+def link_length(run: RunData, a: str, b: str, rows: NDArray[np.intp]) -> FloatArray | None:
     if a not in run.names or b not in run.names:
         return None
     d = run.pos[rows, run.index(a), :] - run.pos[rows, run.index(b), :]
@@ -152,12 +152,12 @@ def chain_link_lengths(run: RunData) -> tuple[FloatArray, list[str]]:
     n_ant = len(antenna_columns(run))
     labels = [f"k{j}->k{j + 1}" if j else "base->k1" for j in range(n_ant)] + ["agent link"]
     out = np.full((run.pos.shape[0], n_ant + 1), np.nan)
-    for chain, rows in _chain_rows(run):
+    for chain, rows in chain_rows(run):
         pairs = chain_links(chain)
         links = [p for p in pairs if p[1] != "agent"][:n_ant]
         agent = [p for p in pairs if p[1] == "agent"]
         for j, (a, b) in [*enumerate(links), *((n_ant, p) for p in agent)]:
-            d = _lengths(run, a, b, rows)
+            d = link_length(run, a, b, rows)
             if d is not None:
                 out[rows, j] = d
     return out, labels
@@ -169,9 +169,9 @@ def named_link_lengths(run: RunData) -> list[tuple[str, FloatArray]]:
     the samples where that link is not in the chain in force or an end is absent."""
     s = run.pos.shape[0]
     out: dict[str, FloatArray] = {}
-    for chain, rows in _chain_rows(run):
+    for chain, rows in chain_rows(run):
         for a, b in chain_links(chain):
-            d = _lengths(run, a, b, rows)
+            d = link_length(run, a, b, rows)
             if d is None:
                 continue
             series = out.setdefault(f"{a} - {b}", np.full(s, np.nan))
@@ -186,7 +186,7 @@ def chain_holds_series(run: RunData) -> NDArray[np.bool_]:
     s = run.pos.shape[0]
     out = np.zeros(s, dtype=bool)
     r_max = run.node_param("r_max") if s else np.zeros(0)
-    for chain, rows in _chain_rows(run):
+    for chain, rows in chain_rows(run):
         link = chain.get("agent_link")
         order = [str(o) for o in chain.get("order") or []]
         if link is None or (str(link) not in order and str(link) != "base"):
@@ -195,7 +195,7 @@ def chain_holds_series(run: RunData) -> NDArray[np.bool_]:
         path = [*zip(["base", *used], used, strict=False), (str(link), "agent")]
         ok = np.ones(rows.size, dtype=bool)
         for a, b in path:
-            d = _lengths(run, a, b, rows)
+            d = link_length(run, a, b, rows)
             if d is None:
                 ok[:] = False
                 break

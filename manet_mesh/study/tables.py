@@ -20,7 +20,8 @@ from manet_mesh.study.stats import median_ci, wilson
 
 OUTCOME_COLUMNS = (
     "status", "success", "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs",
-    "faults_injected", "detect_s", "detect_s_max", "recover_s", "recover_s_max", "rejoin_s",
+    "slack_wait_s", "faults_injected", "detect_s", "detect_s_max", "recover_s",
+    "recover_s_max", "rejoin_s",
     "bridge_down_s", "bridge_down_outside_s", "goal_delay_s",
     "delay_p50_ms", "delay_p95_ms", "delay_p99_ms", "modelled_delay_p50_ms",
     "middleware_delay_p50_ms", "middleware_delay_p99_ms", "delivery_ratio",
@@ -29,8 +30,8 @@ OUTCOME_COLUMNS = (
 )
 # numeric outcomes summarised per cell by their median and its bootstrap interval
 SUMMARY_METRICS = (
-    "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs", "detect_s",
-    "recover_s", "bridge_down_s", "goal_delay_s", "delay_p50_ms",
+    "goal_time_s", "bridge_fraction", "min_body_distance_m", "epochs", "slack_wait_s",
+    "detect_s", "recover_s", "bridge_down_s", "goal_delay_s", "delay_p50_ms",
     "delay_p99_ms", "delivery_ratio", "age_p50_ms", "age_p99_ms", "step_us_p50",
     "deadline_miss_fraction", "cpu_percent_mean", "rss_mb_max", "wall_s",
 )
