@@ -12,6 +12,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from manet_mesh.family import add_parser as add_scenario_parser
 from manet_mesh.initial import InitialisationError
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 from manet_mesh.study.cli import add_parser as add_study_parser
@@ -268,6 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory for sweep.json")
     p.set_defaults(func=_sweep)
     add_study_parser(sub)
+    add_scenario_parser(sub)
     p = sub.add_parser("diff", help="compare the node logs of two runs record by record "
                                     "(identical for identical inputs on a deterministic clock)")
     p.add_argument("a", help="run directory")

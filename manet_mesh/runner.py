@@ -90,10 +90,19 @@ def summarise_run(run: RunData, report: CheckReport) -> dict[str, Any]:
         "chain_epochs": len({c["epoch"] for c in run.chains}),
         "events": kinds,
         "check_ok": report.ok,
+        # issue 12: every interval the robot waited with spare chain (analysis/slack.py)
+        "slack_waits": _slack_waits(report),
         "truncated_log": run.truncated,
         "recovery": dict(recovery["summary"]),
         "fault_recovery": list(recovery["faults"]),
     }
+
+
+def _slack_waits(report: CheckReport) -> list[dict[str, Any]]:
+    for c in report.checks:
+        if c.name == "robot stalled with spare chain":
+            return list(c.extra.get("intervals", []))
+    return []
 
 
 def post_process(out: Path, *, plots: bool = True) -> dict[str, Any]:

@@ -106,3 +106,13 @@ def test_after_the_last_goal_and_for_a_human_nothing_is_a_wait(tmp_path: Path) -
                            agent_kind="human"))
     assert not waiting_mask(human).any()
     assert check_run(human).get("robot stalled with spare chain").informational
+
+
+def test_the_summary_lists_the_waits_with_slack(tmp_path: Path) -> None:
+    from manet_mesh.runner import summarise_run
+
+    run = read_run(write(tmp_path, (10.0, 15.8, 12.0), stop=6.0))
+    summary = summarise_run(run, check_run(run))
+    [w] = summary["slack_waits"]
+    assert w["start_s"] == pytest.approx(6.0) and w["slack_max_m"] == pytest.approx(9.0)
+    assert w["links"][0] == {"link": "base - antenna-1", "slack_m": pytest.approx(5.5)}
