@@ -176,7 +176,7 @@ def test_an_epoch_is_persisted_before_anything_of_it_is_sent(sc: Scenario,
 # -- the protocol's timing, and the port's edges (from mutation survivors) -------------------
 def test_election_params_follow_the_documented_formulas(sc: Scenario) -> None:
     """docs/election.md: margins and timers per clock, n antennas, hop = T_c + jitter."""
-    from manet_mesh.swarm.electionport import PUMP_WAIT, election_params
+    from manet_mesh.swarm.electionport import HOST_ALLOWANCE, PUMP_WAIT, election_params
 
     names = [n.name for n in sc.nodes]
     n, T, v = sc.n_antennas, sc.T, max(nd.v_max for nd in sc.nodes)
@@ -197,7 +197,12 @@ def test_election_params_follow_the_documented_formulas(sc: Scenario) -> None:
             band = min(nd.r_max - nd.d_max for nd in sc.nodes if nd.kind == "antenna")
             assert rt.margin == pytest.approx(min(2 * v * (T + (3 * n + 1) * hop), band))
             assert rt.settle == pytest.approx(3 * T + 2 * hop + 2 * PUMP_WAIT * speed)
-            assert (rt.fresh, rt.period, rt.min_gap) == (pytest.approx(3 * T), 1.0, T)
+            pump = 2 * PUMP_WAIT * speed
+            assert rt.fresh == pytest.approx(3 * T + hop + pump + HOST_ALLOWANCE * speed)
+            assert (rt.period, rt.min_gap) == (1.0, T)
+            virt = election_params(names, sc, resolve({"clock": "virtual", "tc": tc,
+                                                       "jitter": jitter}))
+            assert virt.fresh == pytest.approx(3 * T + hop)
             assert rt.resend == pytest.approx(max(0.1, 2.5 * hop + 2 * PUMP_WAIT * speed))
             assert rt.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop))
 

@@ -44,6 +44,10 @@ Vec = tuple[float, float]
 # In real time the node waits at most this long for inbound traffic before it looks at the
 # election's timers again, so a hop's round trip is two link delays plus twice this [wall s].
 PUMP_WAIT = 0.01
+# Real time: the wall time a loaded host may add to a pose's delivery (scheduling, the
+# middleware), beyond the link delay; measured p99 120 ms of middleware delay beside a
+# CPU hog, pauses of 225 ms and more [wall s].
+HOST_ALLOWANCE = 0.25
 
 
 def walk_margin(sc: Scenario, lockstep: bool, hop: float) -> float:
@@ -66,6 +70,22 @@ def walk_margin(sc: Scenario, lockstep: bool, hop: float) -> float:
     return min(drift, max(0.0, band))
 
 
+def fresh_window(sc: Scenario, options: RunOptions, hop: float, pump: float) -> float:
+    """How old a neighbour's pose may be and still count as in range [sim s]
+    (ElectionParams.fresh): three control periods, plus, off lockstep, the link delay every
+    pose arrives with (at T_c = 0.8 s every pose was older than 3T on arrival) and, in real
+    time, the two ends' pump waits and HOST_ALLOWANCE of wall time for the host (under a
+    CPU hog a node's poses paused for more than 3T = 0.9 s of sim time, 225 ms of wall time
+    at 4x: the base judged its first link broken, walked alone, and committed an empty
+    chain; the chain kept after it left the robot 47 m short)."""
+    base = 3.0 * sc.T  # [sim s]
+    if options.clock == "lockstep":  # a pose is heard at the step it was sent in
+        return base
+    if options.clock == "virtual":
+        return base + hop
+    return base + hop + pump + HOST_ALLOWANCE * options.speed
+
+
 def election_params(names: Sequence[str], scenario: Scenario, options: RunOptions
                     ) -> ElectionParams:
     """The protocol's timing and margins for this run (both clocks)."""
@@ -79,7 +99,7 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
         base="base", antennas=tuple(names[1:-1]), agent="agent",
         r_max={nd.name: nd.r_max for nd in sc.nodes},
         margin=walk_margin(sc, lockstep, hop),
-        fresh=3.0 * sc.T,
+        fresh=fresh_window(sc, options, hop, pump),
         # real time: the nodes start within a few ms of an agreed instant and their first
         # poses take a link delay and the middleware's; in lockstep and virtual time every
         # pose of an instant is handed over at the same key, so there is no race
