@@ -3,7 +3,8 @@
 The configured timers (`ElectionParams.resend`, `round_timeout`) are derived from the
 modelled link (T_c + jitter); what they cannot know is the host: under CPU load or with
 many processes a hop's real round trip grows by the middleware's and the scheduler's
-delays (measured: p99 99 ms on a loaded 2-core host against a modelled 0 ms). A resend
+delays (measured beside a CPU hog on 2 cores: a middleware delay of p99 99-120 ms of wall
+time on top of the modelled T_c, 0.4-0.5 s of sim time at 4x). A resend
 timer below the real round trip resends every hop (harmless, as hops are idempotent, but it
 doubles the traffic of a loaded host), and a round timeout below a real round abandons
 every round, so that no chain is ever decided.
