@@ -304,6 +304,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("manet-mesh: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `manet-mesh study ... --dry-run | head`: the reader left
+        devnull = os.open(os.devnull, os.O_WRONLY)  # (the Python docs' recipe: no second
+        os.dup2(devnull, sys.stdout.fileno())         # error when stdout is flushed at exit)
+        return 1
     except RuntimeError as exc:
         print(f"manet-mesh {args.command}: the run failed: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED

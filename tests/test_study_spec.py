@@ -173,6 +173,21 @@ def test_dry_run_prints_every_run_and_its_command_and_creates_nothing(
     assert not out.exists()
 
 
+@pytest.mark.slow  # a subprocess
+def test_a_dry_run_piped_into_head_ends_without_a_traceback(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    # 350 runs print about 80 KB, more than a pipe holds: `head` leaves while it is written
+    p = write(tmp_path, 'scenario = "two-walls"\nseeds = { first = 1, count = 350 }\n'
+                        '[fixed]\nclock = "lockstep"\n')
+    cmd = f"{sys.executable} -m manet_mesh.cli study {p} --dry-run | head -1"
+    proc = subprocess.run(["bash", "-c", f"set -o pipefail; {cmd}"], capture_output=True,
+                          text=True, timeout=60, cwd=tmp_path)
+    assert proc.stdout.startswith("seed-1: ")
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
 def test_a_bad_study_file_exits_2_naming_the_field_and_runs_nothing(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from manet_mesh.cli import main
