@@ -180,3 +180,17 @@ def test_a_round_longer_than_the_round_period_is_warned_about() -> None:
                                                          }).warnings)
     assert not any("hops" in w for w in plan_launch(sc, {"clock": "realtime", "tc": 0.25,
                                                          "chain": "supervisor"}).warnings)
+
+
+def test_a_value_that_starts_with_a_dash_reaches_the_node(tmp_path: Path) -> None:
+    """A restarted node left of the origin: `--start-pos -3.5,12.25` was taken by argparse
+    for an option, and the respawned process exited with status 2 (found in CI)."""
+    from manet_mesh.swarm.options import flag_value
+
+    assert flag_value("--start-pos", "-3.5,12.25") == ["--start-pos=-3.5,12.25"]
+    assert flag_value("--tc", "0.05") == ["--tc", "0.05"]
+    cfg = config_from_args("antenna", ["--name", "antenna-2", "--scenario", "two-walls",
+                                       "--run-id", "r", "--run-dir", str(tmp_path),
+                                       "--start-number", "1",
+                                       *flag_value("--start-pos", "-3.5,12.25")])
+    assert cfg.start_pos == (-3.5, 12.25)

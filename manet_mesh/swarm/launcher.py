@@ -27,7 +27,7 @@ from types import FrameType
 from typing import Any
 
 from manet_mesh.swarm.faults import Action, FaultSchedule
-from manet_mesh.swarm.options import node_argv, to_json
+from manet_mesh.swarm.options import flag_value, node_argv, to_json
 from manet_mesh.swarm.plan import LaunchPlan
 from manet_mesh.swarm.resources import RESOURCES_CSV, ResourceSampler
 from manet_mesh.swarm.restart import Restart, RestartSchedule
@@ -222,7 +222,7 @@ class Launcher:
         self.restarts[r.node] = k
         argv = [*self._argv(r.node, self.t0_wall), "--start-number", str(k)]
         if pos is not None:
-            argv += ["--start-pos", f"{pos[0]!r},{pos[1]!r}"]
+            argv += flag_value("--start-pos", f"{pos[0]!r},{pos[1]!r}")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         with (self.out / "nodes" / f"{r.node}.r{k}.stderr").open("wb") as err:
             try:

@@ -319,12 +319,19 @@ def flags(values: Mapping[str, Any]) -> list[str]:
         v = values[d.name]
         if d.repeatable:
             for item in v:
-                argv += [d.flag, item]
+                argv += flag_value(d.flag, item)
         elif d.base_type is bool:
             argv.append(d.flag if v else "--no-" + d.flag[2:])
         elif v is not None:
-            argv += [d.flag, repr(v) if isinstance(v, float) else str(v)]
+            argv += flag_value(d.flag, repr(v) if isinstance(v, float) else str(v))
     return argv
+
+
+def flag_value(flag: str, value: str) -> list[str]:
+    """`flag value` as argv items; `flag=value` when the value starts with '-', which
+    argparse would otherwise take for an option (`--start-pos -3.5,12.1` was refused and
+    the restarted node exited with status 2)."""
+    return [f"{flag}={value}"] if value.startswith("-") else [flag, value]
 
 
 def node_argv(opts: RunOptions) -> list[str]:
