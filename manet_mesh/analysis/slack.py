@@ -126,18 +126,17 @@ def _still(run: RunData) -> NDArray[np.bool_]:
     step = np.hypot(*np.diff(path, axis=0).T)
     slow = np.zeros(s, dtype=bool)
     slow[1:] = (dt > 0) & (step <= STILL_SPEED * np.where(dt > 0, dt, 1.0))
-    k = 0
-    while k < s:
-        if not slow[k]:
-            k += 1
-            continue
-        j = k
-        while j + 1 < s and slow[j + 1]:
-            j += 1
+    for k, j in _runs(slow):  # sample k-1 is where the still run begins
         if run.t[j] - run.t[max(k - 1, 0)] > STILL_S:
             still[max(k - 1, 0):j + 1] = True
-        k = j + 1
     return still
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """(first, last) index of every maximal run of True in `mask`."""
+    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
 
 def _last_goal_time(run: RunData) -> float:
@@ -160,18 +159,9 @@ def slack_waits(run: RunData, judged: NDArray[np.bool_] | None = None) -> list[S
     if judged is not None:
         mask &= judged
     out: list[SlackWait] = []
-    k, s = 0, mask.shape[0]
-    while k < s:
-        if not mask[k]:
-            k += 1
-            continue
-        j = k
-        while j + 1 < s and mask[j + 1]:
-            j += 1
-        seg = total[k:j + 1]
-        m = k + int(np.argmax(seg))
+    for k, j in _runs(mask):
+        m = k + int(np.argmax(total[k:j + 1]))
         links = tuple(sorted(per[m].items(), key=lambda kv: -kv[1]))
         out.append(SlackWait(float(run.t[k]), float(run.t[j]), float(total[m]),
                              float(run.t[m]), links))
-        k = j + 1
     return out
