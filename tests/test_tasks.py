@@ -106,10 +106,17 @@ def test_inside_band_slow_motion_needs_no_bound(dsigma: float) -> None:
 
 def test_fast_approach_activates_that_bound() -> None:
     sigma = 10.0
-    assert band().needed_bound(sigma, -K * (sigma - LO) - 1e-9) == LO
+    assert band().needed_bound(sigma, -K * (sigma - LO) - 1e-6) == LO
     assert band().needed_bound(sigma, -5.0) == LO
-    assert band().needed_bound(sigma, K * (HI - sigma) + 1e-9) == HI
+    assert band().needed_bound(sigma, K * (HI - sigma) + 1e-6) == HI
     assert band().needed_bound(sigma, 5.0) == HI
+
+
+@pytest.mark.parametrize("sigma", [LO - 1e-15, LO, LO + 1e-15, HI - 1e-15, HI, HI + 1e-15])
+def test_at_rest_on_a_bound_up_to_rounding_needs_no_bound(sigma: float) -> None:
+    # a node that converged onto its bound must not be held there by a zero-rate row (that
+    # row would also forbid leaving the bound: the lock against a wall of issue 12)
+    assert band().needed_bound(sigma, 0.0) is None
 
 
 def test_violated_lower_bound() -> None:

@@ -27,9 +27,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
+from manet_mesh.control.visibility import corner_graph, first_waypoint
 from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
 
 PriorityMode = Literal["anchored", "paper"]
+DETOUR_MARGIN = 1.0  # detour points lie this much beyond a corner's clearance [m]
 
 
 @dataclass(frozen=True)
@@ -172,27 +174,25 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
 
 
 def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float,
-                 gain: float, tuning: Tuning) -> list[Task]:
-    """Below the pull: slide along a wall that blocks the straight way to `target`.
+                 gain: float, tuning: Tuning, reach: float = 0.0) -> list[Task]:
+    """Below the pull: go round a wall that blocks the straight way to `target`.
 
     Pulled straight at a wall, a node stops dead on it: the pull has no component along the
     wall for the null space to keep (a local minimum of any local obstacle avoidance).  When
-    the segment p -> target crosses a wall the node is pressed against, it heads for that
-    wall's end with the shorter way round; obstacle avoidance keeps it off the wall meanwhile.
+    the segment p -> target crosses a wall the node is pressed against, and the pull wants it
+    closer (farther than `reach` [m] from the target), it heads for the first detour point on
+    the shortest way round the walls (control/visibility.py): `clearance` + DETOUR_MARGIN
+    beyond a wall's end or convex corner, from where it sees round it; obstacle avoidance keeps
+    it off the walls meanwhile.  No way round: no detour (the pull presses on).
     """
-    if not tuning.detour:
+    if not tuning.detour or math.dist(p, target) <= reach:
         return []
-    best: tuple[float, Vec] | None = None
-    for seg in walls:
-        if closest_point_on_segment(p[0], p[1], seg)[2] > clearance + 1.0:
-            continue
-        if not segments_cross((p[0], p[1], target[0], target[1]), seg):
-            continue
-        for end in ((seg[0], seg[1]), (seg[2], seg[3])):
-            way = math.dist(p, end) + math.dist(end, target)
-            if best is None or way < best[0]:
-                best = (way, end)
-    return [] if best is None else [PositionTask("detour", best[1], gain)]
+    way = (p[0], p[1], target[0], target[1])
+    if not any(closest_point_on_segment(p[0], p[1], seg)[2] <= clearance + 1.0
+               and segments_cross(way, seg) for seg in walls):
+        return []
+    point = first_waypoint(corner_graph(tuple(walls), clearance + DETOUR_MARGIN), p, target)
+    return [] if point is None else [PositionTask("detour", point, gain)]
 
 
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
@@ -248,7 +248,8 @@ def antenna_levels(
         advance: list[Task] = [DistanceTask("advance", known[goal].pos, 0.0,
                                             tuning.advance_to * own.d_min, gain,
                                             _away_from(me, goal))]
-        detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning)
+        detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning,
+                              tuning.advance_to * own.d_min)
         return [avoid, keep_prev, detour or advance, spread]
     outward = agent if pos == hook else order[pos + 1]
     if outward not in known:
@@ -258,7 +259,8 @@ def antenna_levels(
                                   lim(outward, tuning.follow_margin), gain)]
     # Pulling straight into a wall is pointless (the outward node's keep-prev, not this pull,
     # keeps the link): go round the wall instead.
-    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning)
+    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning,
+                          lim(outward, tuning.follow_margin))
     return [avoid, keep_prev, detour or pull, spread]
 
 

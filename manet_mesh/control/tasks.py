@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 Vec = tuple[float, float]
 
+ACTIVATION_TOL = 1e-9  # a band task ignores shortfalls of its rate below this [m/s]
+
 
 @dataclass(frozen=True, slots=True)
 class Row:
@@ -64,10 +66,13 @@ class DistanceTask:
         (1 - Lambda T) per step and is never crossed; outside the band it must recede at least
         that fast.  A task that the other tasks' motion already satisfies stays off (returns
         None), which leaves the node free to move away from an obstacle it is close to.
+        A shortfall below ACTIVATION_TOL is rounding, not motion: a node at rest exactly on
+        its bound (sigma = lo - 1e-15) would otherwise be held there by a zero-rate row, which
+        also forbids leaving the bound, and lock against a wall it is pulled away from.
         """
-        if self.lo > 0.0 and dsigma < self.gain * (self.lo - sigma):
+        if self.lo > 0.0 and dsigma < self.gain * (self.lo - sigma) - ACTIVATION_TOL:
             return self.lo
-        if self.hi < math.inf and dsigma > self.gain * (self.hi - sigma):
+        if self.hi < math.inf and dsigma > self.gain * (self.hi - sigma) + ACTIVATION_TOL:
             return self.hi
         return None
 

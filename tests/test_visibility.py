@@ -1,0 +1,102 @@
+"""The way round the walls (control/visibility.py) and the detour that uses it (issue 12)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from manet_mesh.control.policy import Heard, Limits, Tuning, antenna_levels, detour_tasks
+from manet_mesh.control.srtp import solve
+from manet_mesh.control.visibility import (
+    ARRIVED,
+    corner_graph,
+    first_waypoint,
+    outer_bisector,
+    visible,
+)
+from manet_mesh.geometry import Segment, closest_point_on_segment
+
+# A U-shaped corridor: a hall below y = 20 open on the left, a divider x = 0 from y = 20 to 70
+# with a free end at (0, 70) (the built-in u-turn's walls).
+U_TURN: tuple[Segment, ...] = (
+    (-20, 20, -20, -20), (-20, -20, 20, -20), (20, -20, 20, 20), (20, 20, 0, 20),
+    (-20, 20, -20, 90), (-20, 90, 20, 90), (20, 90, 20, 20),
+    (0, 20, 0, 70),
+)
+OFFSET = 7.0  # clearance 6 + margin 1 [m]
+
+
+def test_a_free_end_has_its_detour_point_straight_beyond_it() -> None:
+    g = corner_graph(((0.0, 0.0, 0.0, 10.0),), OFFSET)
+    got = [c for p in sorted(g.points) for c in p]
+    assert got == pytest.approx([0.0, -7.0, 0.0, 17.0])
+
+
+def test_a_convex_corner_gets_a_point_on_its_outer_bisector_and_a_t_junction_none() -> None:
+    corner = corner_graph(((0.0, 0.0, 10.0, 0.0), (0.0, 0.0, 0.0, 10.0)), OFFSET)
+    d = OFFSET / math.sqrt(2.0)
+    assert any(math.dist(p, (-d, -d)) < 1e-9 for p in corner.points)
+    # a wall ending on another wall's middle (a baffle on a corridor side): no way round there
+    assert outer_bisector([0.0, math.pi, 0.5 * math.pi]) is None
+    tee = corner_graph(((-10.0, 0.0, 10.0, 0.0), (0.0, 0.0, 0.0, 10.0)), OFFSET)
+    assert all(math.dist(p, (0.0, 0.0)) > OFFSET + 1.0 for p in tee.points)
+
+
+def test_every_detour_point_keeps_the_offset_from_every_wall_of_the_u_turn() -> None:
+    g = corner_graph(U_TURN, OFFSET)
+    assert any(math.dist(p, (0.0, 77.0)) < 1e-9 for p in g.points)
+    inside = [p for p in g.points if -20 < p[0] < 20 and -20 < p[1] < 90]
+    for p in inside:
+        assert min(closest_point_on_segment(p[0], p[1], w)[2] for w in U_TURN) \
+            >= OFFSET - 1e-9
+
+
+def test_the_way_from_the_left_lane_to_the_right_goes_over_the_divider_end() -> None:
+    # not round the joint (0, 20) that the nearer wall end is: that leads back into the hall
+    g = corner_graph(U_TURN, OFFSET)
+    assert first_waypoint(g, (-6.0, 40.0), (6.0, 40.0)) == pytest.approx((0.0, 77.0))
+    assert first_waypoint(g, (-6.0, 40.0), (-6.0, 80.0)) is None  # in plain sight
+
+
+def test_a_node_on_a_detour_point_aims_at_the_next_one() -> None:
+    g = corner_graph(U_TURN, OFFSET)
+    start = (0.0, 77.0 - 0.5 * ARRIVED)
+    nxt = first_waypoint(g, start, (15.0, -15.0))  # down the left lane, round (0, 20)
+    assert nxt is not None and visible(start, nxt, U_TURN)
+    assert math.dist(nxt, (-7 / math.sqrt(2), 20 - 7 / math.sqrt(2))) < 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-19.0, 19.0), st.floats(-19.0, 89.0), st.floats(-19.0, 19.0),
+       st.floats(-19.0, 89.0))
+def test_the_first_waypoint_is_always_in_plain_sight(x: float, y: float, tx: float,
+                                                     ty: float) -> None:
+    g = corner_graph(U_TURN, OFFSET)
+    way = first_waypoint(g, (x, y), (tx, ty))
+    assert way is None or visible((x, y), way, U_TURN)
+
+
+def test_an_antenna_behind_the_divider_end_goes_round_it_instead_of_parking() -> None:
+    """u-turn seed 302 of the issue-12 baseline: antenna-3 parked 6 m from the divider's end
+    heading for the end point itself, its chain behind unused.  It now heads past the end."""
+    p = (-5.5, 72.3)
+    tasks = detour_tasks(p, (6.0, 62.0), U_TURN, 6.0, 0.5, Tuning(), reach=12.0)
+    assert [t.name for t in tasks] == ["detour"]
+    assert tasks[0].goal == pytest.approx((0.0, 77.0))  # type: ignore[union-attr]
+    # a pull the link already satisfies needs no detour
+    assert detour_tasks(p, (6.0, 62.0), U_TURN, 6.0, 0.5, Tuning(), reach=16.0) == []
+
+
+def test_an_antenna_resting_on_a_wall_clearance_is_free_to_leave_it() -> None:
+    """u-turn seed 301: antenna-4 at exactly 6 m from the outer wall, pulled away from it
+    toward its outward neighbour, was held still by a zero-rate avoidance row."""
+    walls = U_TURN
+    lim = {i: Limits(16.0, 6.0, 24.0, 1.5) for i in range(12)}
+    p = (-20.0 + 6.0 - 1e-15, 75.8)
+    known = {3: Heard((-14.0, 63.8), (0.0, 0.0), 0.0), 7: Heard((1.5, 75.8), (0.0, 0.0), 0.0)}
+    levels = antenna_levels(4, p, 0.0, known, (3, 4, 7), 7, 11, lim, walls, 0.5, Tuning())
+    sol = solve(levels, p, 1.5)
+    assert sol.v[0] > 1.0, sol
