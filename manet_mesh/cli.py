@@ -114,12 +114,28 @@ def _verdict(out: Path) -> int:
     return EXIT_GUARANTEE_FAILED if failed else EXIT_OK
 
 
-def _one_seed(job: tuple[str, int]) -> dict[str, Any]:
-    from manet_mesh.runner import summarise
+def _one_seed(job: tuple[str, int, str | None]) -> dict[str, Any]:
+    """One seed of a sweep: straight from the simulation, or logged and checked (the
+    check's verdicts, such as waits with spare chain, need the run log)."""
+    from manet_mesh.runner import run_and_log, summarise
     from manet_mesh.sim import simulate
 
-    path, seed = job
-    return summarise(simulate(load_scenario(path), seed=seed))
+    path, seed, logs = job
+    sc = load_scenario(path)
+    if logs is None:
+        return summarise(simulate(sc, seed=seed))
+    art = run_and_log(sc, Path(logs) / f"seed-{seed}", seed=seed, plots=False)
+    s = art.summary
+    with (art.out / "check.json").open() as fh:
+        failed = [c["name"] for c in json.load(fh)["checks"]
+                  if not c["passed"] and not c.get("informational")]
+    waits = [w["duration_s"] for w in s["slack_waits"]]
+    return {"seed": seed, "success": s["route_done"] and s["bridge_every_step"],
+            "route_done": s["route_done"], "bridge_every_step": s["bridge_every_step"],
+            "goal_times": s["goal_times"],
+            "final_distance_to_last_goal": s["final_distance_to_last_goal"],
+            "check_ok": art.check_ok, "checks_failed": failed,
+            "slack_wait_s_max": max(waits, default=0.0)}
 
 
 def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
@@ -185,27 +201,43 @@ def _launch(args: argparse.Namespace) -> int:
     return verdict
 
 
+STALL_CHECK = "robot stalled with spare chain"  # analysis/check.py's name for it
+
+
 def _sweep(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     seeds = list(range(args.first, args.first + args.seeds))
     workers = args.jobs or os.cpu_count() or 1
-    jobs = [(sc.source, s) for s in seeds]
+    out = Path(args.out) if args.out else Path("logs") / (
+        f"{sc.name}-sweep-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}")
+    out.mkdir(parents=True, exist_ok=True)
+    logs = None if args.no_logs else str(out / "runs")
+    jobs = [(sc.source, s, logs) for s in seeds]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         rows = list(pool.map(_one_seed, jobs))
     ok = sum(r["success"] for r in rows)
     rate = ok / len(rows)
-    out = Path(args.out) if args.out else Path("logs") / (
-        f"{sc.name}-sweep-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}")
-    out.mkdir(parents=True, exist_ok=True)
-    report = {"scenario": sc.name, "seeds": seeds, "successes": ok, "success_rate": rate,
-              "criterion": "every goal reached and the bridge (eq. 13) held at every step",
-              "runs": rows}
+    report: dict[str, Any] = {
+        "scenario": sc.name, "seeds": seeds, "successes": ok, "success_rate": rate,
+        "criterion": "every goal reached and the bridge (eq. 13) held at every step",
+        "rested_with_bridge": sum(not r["route_done"] and r["bridge_every_step"]
+                                  for r in rows),
+        "runs": rows}
+    if logs is not None:
+        report["check_passed"] = sum(r["check_ok"] for r in rows)
+        report["stalled_with_spare_chain"] = sum(STALL_CHECK in r["checks_failed"]
+                                                 for r in rows)
     with (out / "sweep.json").open("w") as fh:
         json.dump(report, fh, indent=2)
     failed = [r["seed"] for r in rows if not r["success"]]
     print(f"{sc.name}: success {ok}/{len(rows)} = {rate:.0%} (seeds {seeds[0]}..{seeds[-1]})")
     if failed:
         print(f"  failed seeds: {failed}")
+    print(f"  rested short of the goal with the bridge held at every step: "
+          f"{report['rested_with_bridge']}/{len(rows)}")
+    if logs is not None:
+        print(f"  check passed: {report['check_passed']}/{len(rows)}; {STALL_CHECK}: "
+              f"{report['stalled_with_spare_chain']} (run logs in {logs}/seed-N)")
     print(f"  wrote {out}/sweep.json")
     return EXIT_GUARANTEE_FAILED if failed else EXIT_OK
 
@@ -266,7 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=50, help="number of seeds (default 50)")
     p.add_argument("--first", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
-    p.add_argument("--out", help="output directory for sweep.json")
+    p.add_argument("--out", help="output directory for sweep.json (and runs/seed-N/)")
+    p.add_argument("--no-logs", action="store_true",
+                   help="no run logs and no check (faster): success from the simulation only")
     p.set_defaults(func=_sweep)
     add_study_parser(sub)
     add_scenario_parser(sub)

@@ -29,9 +29,10 @@ D_MAX = 16.0  # [m]
 
 def write(out: Path, gaps: tuple[float, float, float], *, steps: int = 100,
           stop: float | None = None, events: Sequence[tuple[float, str, dict[str, Any]]] = (),
-          agent_kind: str = "robot", goal_x: float = 200.0) -> Path:
+          agent_kind: str = "robot", goal_x: float = 200.0, dither: float = 0.0) -> Path:
     """A line base - antenna-1 - antenna-2 - agent with the three link lengths `gaps` [m];
-    the line moves at 1 m/s along x until `stop` [s], then stands still."""
+    the line moves at 1 m/s along x until `stop` [s], then stands still (or, with `dither`,
+    the agent steps `dither` [m] forth and back every step)."""
     sc = {"name": "slack", "seed": 1, "T": T, "obstacles": [],
           "nodes": [{"name": n, "kind": k, "r_max": 24.0, "d_max": D_MAX, "d_min": 6.0,
                      "v_max": 1.5} for n, k in zip(NAMES, KINDS, strict=True)],
@@ -46,6 +47,8 @@ def write(out: Path, gaps: tuple[float, float, float], *, steps: int = 100,
             t = k * T
             moved = min(t, stop) if stop is not None else t  # [m] at 1 m/s
             xs = np.cumsum([0.0, *gaps]) + moved  # all move together: the links keep lengths
+            if stop is not None and t > stop:
+                xs[-1] += dither * (k % 2)
             for name, kind, x in zip(NAMES, KINDS, xs, strict=True):
                 w.state(t, k, name, kind, (float(x), 0.0), (0.0, 0.0))
     return out
@@ -72,6 +75,16 @@ def test_a_robot_standing_still_with_spare_chain_fails_check(tmp_path: Path) -> 
     assert not c.passed and c.worst == pytest.approx(99 * T - 6.0)
     assert "base - antenna-1 5.5 m" in c.detail and f"longer than {STALL_S:g} s" in c.detail
     assert check_run(run).outcomes["slack_wait_s"] == pytest.approx(99 * T - 6.0)
+
+
+def test_a_robot_dithering_in_place_with_spare_chain_fails_check(tmp_path: Path) -> None:
+    """Forth and back 3 cm per step (0.1 m/s, above the still speed) from 6 s: no net
+    progress is a wait too (room-door seed 402 dithered 140 s and went unreported)."""
+    run = read_run(write(tmp_path, (10.0, 15.0, 12.0), stop=6.0, dither=0.03))
+    assert float(np.hypot(*np.diff(run.pos[-5:, -1, :], axis=0).T).max()) / T > 0.05
+    waits = slack_waits(run)
+    assert len(waits) == 1 and waits[0].duration > STALL_S
+    assert not check_run(run).get("robot stalled with spare chain").passed
 
 
 @pytest.mark.parametrize(("gaps", "why"), [

@@ -10,7 +10,8 @@ count them.
 
 Definitions (all from the merged log; nothing from the controller's tuning):
 - *waiting*: between the agent's `agent_waiting` and its next `agent_resumed` (or the end),
-  or still (speed below `STILL_SPEED`) for longer than `STILL_S`, before its last goal;
+  or without net progress (less than `STILL_SPEED` x the span) over a span longer than
+  `STILL_S`, before its last goal;
 - a link's *slack*: d_max of its tighter end, minus `TAUT_M`, minus its length, at least 0
   (a link within `TAUT_M` of d_max is taut: the controller holds links a little inside the
   limit, and that is not spare length);
@@ -24,6 +25,7 @@ A human agent is never judged (it does not wait for the chain; issue 12 asks thi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,19 +118,22 @@ def waiting_mask(run: RunData) -> NDArray[np.bool_]:
 
 
 def _still(run: RunData) -> NDArray[np.bool_]:
-    """Samples inside a run of standing still longer than STILL_S."""
+    """Samples inside a span longer than STILL_S over which the robot made no net progress
+    (moved less than STILL_SPEED x the span).  Net, not per step: a robot dithering in
+    place at 0.1 m/s between its goal and its comfort limit has not moved either (room-door
+    seed 402: 140 s of it, never slow enough for a per-step test)."""
     path = run.pos[:, -1, :]
+    t = run.t
     s = path.shape[0]
     still = np.zeros(s, dtype=bool)
     if s < 2:
         return still
-    dt = np.diff(run.t)
-    step = np.hypot(*np.diff(path, axis=0).T)
-    slow = np.zeros(s, dtype=bool)
-    slow[1:] = (dt > 0) & (step <= STILL_SPEED * np.where(dt > 0, dt, 1.0))
-    for k, j in _runs(slow):  # sample k-1 is where the still run begins
-        if run.t[j] - run.t[max(k - 1, 0)] > STILL_S:
-            still[max(k - 1, 0):j + 1] = True
+    ends = np.searchsorted(t, t + STILL_S, side="left")  # first sample STILL_S later
+    for i in np.nonzero(ends < s)[0]:
+        j = int(ends[i])
+        span = t[j] - t[i]
+        if span > STILL_S and math.dist(path[i], path[j]) <= STILL_SPEED * span:
+            still[i:j + 1] = True
     return still
 
 
