@@ -158,3 +158,25 @@ def test_a_dask_local_cluster_gives_the_local_outcomes(tmp_path: Path) -> None:
     assert all(r["status"] == "ok" for r in a)
     meta = json.loads((tmp_path / "dask" / "study.json").read_text())
     assert meta["cluster"] == cluster.scheduler_address
+
+
+def test_a_study_over_two_scenarios_tabulates_each_in_its_own_cells(tmp_path: Path) -> None:
+    (tmp_path / "short-hop.toml").write_text(SHORT_HOP)
+    p = tmp_path / "study.toml"
+    p.write_text('scenario = ["short-hop.toml", "two-walls"]\nmode = "sim"\nseeds = [1, 2]\n')
+    out = tmp_path / "out"
+    assert main(["study", str(p), "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+    rows = read_csv(out / "runs.csv")
+    assert [r["run_id"] for r in rows] == ["scenario-short-hop_seed-1", "scenario-short-hop_seed-2",
+                                           "scenario-two-walls_seed-1", "scenario-two-walls_seed-2"]
+    assert [r["scenario"] for r in rows] == [str((tmp_path / "short-hop.toml").resolve())] * 2 \
+        + ["two-walls"] * 2
+    for r in rows:
+        report = check_run(out / "runs" / r["run_id"])
+        assert report.outcomes["goal_time_s"] == float(r["goal_time_s"])
+    goal = {r["run_id"]: float(r["goal_time_s"]) for r in rows}
+    assert max(goal["scenario-short-hop_seed-1"], goal["scenario-short-hop_seed-2"]) < 60.0
+    assert min(goal["scenario-two-walls_seed-1"], goal["scenario-two-walls_seed-2"]) > 60.0
+    summary = read_csv(out / "summary.csv")
+    assert [(s["scenario"], s["n"]) for s in summary] == [("short-hop", "2"), ("two-walls", "2")]
+    assert "| scenario |" in (out / "summary.md").read_text()

@@ -256,3 +256,33 @@ def test_a_run_is_another_run_when_its_scenario_file_changed(tmp_path: Path) -> 
     (tmp_path / "mine.toml").write_text(src.read_text().replace("duration = 200.0",
                                                                 "duration = 150.0"))
     assert run_spec(run) != before and run_spec(run)["options"] == before["options"]
+
+
+def test_a_list_of_scenarios_is_the_slowest_axis_and_never_a_run_option(tmp_path: Path) -> None:
+    src = Path(__file__).resolve().parents[1] / "manet_mesh" / "scenarios" / "two-walls.toml"
+    (tmp_path / "mine.toml").write_text(src.read_text())
+    st = load_study(write(tmp_path, 'scenario = ["u-turn", "mine.toml"]\nseeds = [1, 2]\n'
+                                    '[fixed]\nclock = "lockstep"\n[grid]\ntc = [0.0, 0.1]\n'))
+    assert st.scenarios == ("u-turn", str((tmp_path / "mine.toml").resolve()))
+    assert list(st.axes) == ["scenario", "tc"] and st.axes["scenario"] == ("u-turn", "mine")
+    runs = expand(st)
+    assert [r.run_id for r in runs[:3]] == ["scenario-u-turn_tc-0_seed-1",
+                                            "scenario-u-turn_tc-0_seed-2",
+                                            "scenario-u-turn_tc-0.1_seed-1"]
+    assert runs[-1].scenario == st.scenarios[1] and dict(runs[-1].cell)["scenario"] == "mine"
+    assert all("scenario" not in r.option_map for r in runs)
+    assert command(runs[-1], "O")[3:5] == ["launch", st.scenarios[1]]
+    assert "--scenario" not in command(runs[-1], "O")
+    assert st.to_json()["scenario"] == list(st.scenarios)
+
+
+def test_every_bad_scenario_of_a_list_is_named_by_its_index(tmp_path: Path) -> None:
+    src = Path(__file__).resolve().parents[1] / "manet_mesh" / "scenarios" / "two-walls.toml"
+    (tmp_path / "two-walls.toml").write_text(src.read_text())
+    got = problems(write(tmp_path, 'scenario = ["u-turn", "nowhere", 3, "two-walls",\n'
+                                   '            "two-walls.toml"]\nseeds = [1]\n'))
+    assert "no built-in scenario or file 'nowhere'" in got["scenario[1]"]
+    assert "got 3" in got["scenario[2]"]
+    assert "named 'two-walls'" in got["scenario[4]"]  # its stem is the built-in's name
+    assert "non-empty" in problems(write(tmp_path, "scenario = []\nseeds = [1]\n", "e.toml"))[
+        "scenario"]

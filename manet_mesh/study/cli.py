@@ -80,7 +80,7 @@ def main_study(args: argparse.Namespace) -> int:
         print(f"manet-mesh study: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for row in res.summary:
-        cell = ", ".join(f"{k}={row[k]}" for k in study.grid) or "all runs"
+        cell = ", ".join(f"{k}={row[k]}" for k in study.axes) or "all runs"
         print(f"  {cell}: success {row['successes']}/{row['n']} = "
               f"{_fmt(row['success_rate'], '.0%')} [{_fmt(row['success_ci_low'], '.0%')}, "
               f"{_fmt(row['success_ci_high'], '.0%')}], goal time median "

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from manet_mesh.scenario import Scenario
-from manet_mesh.study.spec import Study
+from manet_mesh.study.spec import Study, scenario_label
 from manet_mesh.swarm.options import OptionError, flags
 from manet_mesh.swarm.plan import LaunchPlan, plan_launch
 
@@ -84,14 +84,19 @@ def _slug(cell: tuple[tuple[str, Any], ...], seed: int) -> str:
 
 
 def expand(study: Study) -> list[Run]:
-    """Every run, grid cells in file order (the first axis slowest), seeds innermost."""
+    """Every run: scenarios slowest (when several), grid cells in file order (the first axis
+    slowest), seeds innermost.  The scenario is part of a cell, never a run option."""
     axes = list(study.grid.items())
+    several = len(study.scenarios) > 1
     runs: list[Run] = []
-    for values in itertools.product(*(vs for _, vs in axes)):
-        cell = tuple((name, v) for (name, _), v in zip(axes, values, strict=True))
-        options = tuple(study.fixed.items()) + cell
-        for seed in study.seeds:
-            runs.append(Run(_slug(cell, seed), study.scenario, study.mode, seed, cell, options))
+    for ref in study.scenarios:
+        head = (("scenario", scenario_label(ref)),) if several else ()
+        for values in itertools.product(*(vs for _, vs in axes)):
+            opts = tuple((name, v) for (name, _), v in zip(axes, values, strict=True))
+            cell = head + opts
+            options = tuple(study.fixed.items()) + opts
+            for seed in study.seeds:
+                runs.append(Run(_slug(cell, seed), ref, study.mode, seed, cell, options))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):  # value_label is one to one on what a spec can hold
         raise AssertionError(f"run ids collide: {sorted(i for i in ids if ids.count(i) > 1)}")

@@ -22,12 +22,12 @@ def load_study(path: str | Path) -> Study:
 def refuse_unrunnable(study: Study) -> None:
     """Plan every run as its command would, so that a study never stops half-way on a run
     its command refuses (a kill of an unknown node, lockstep with loss, ...)."""
-    sc = load_scenario(study.scenario)
+    scenarios = {ref: load_scenario(ref) for ref in study.scenarios}
     problems: list[tuple[str, str]] = []
     seen: set[str] = set()
     for run in expand(study):
         try:
-            plan_run(run, sc)
+            plan_run(run, scenarios[run.scenario])
         except (OptionError, ValueError) as exc:
             text = str(exc)
             if text not in seen:  # the same reason for many seeds: said once

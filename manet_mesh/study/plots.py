@@ -35,7 +35,7 @@ def _axis(values: Sequence[Any]) -> tuple[list[float], list[str] | None]:
 def _lines(study: Study, option: str, runs: Sequence[Run],
            rows: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[Any, list[Mapping[str, Any]]]]:
     """label of the other options' values -> option value -> rows of those runs."""
-    others = [k for k in study.grid if k != option]
+    others = [k for k in study.axes if k != option]
     combos = {tuple((k, dict(r.cell)[k]) for k in others) for r in runs}
     pooled = len(combos) > MAX_LINES
     out: dict[str, dict[Any, list[Mapping[str, Any]]]] = {}
@@ -59,16 +59,17 @@ def plot_study(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str
 
     if not rows:
         return []
-    options = list(study.grid) or [""]
+    options = list(study.axes) or [""]
     fixed = ", ".join(f"{k}={value_label(v)}" for k, v in study.fixed.items())
-    title = f"{study.name}: {Path(study.scenario).stem}, mode {study.mode}" + (
+    names = ", ".join(Path(s).stem for s in study.scenarios)
+    title = f"{study.name}: {names}, mode {study.mode}" + (
         f" ({fixed})" if fixed else "") + f", seeds x{len(study.seeds)}"
     written = []
     for what, fname in (("success", "success.png"), ("goal", "goal_time.png")):
         fig, axes = plt.subplots(1, len(options), figsize=(5.5 * len(options), 4.2),
                                  squeeze=False)
         for ax, option in zip(axes[0], options, strict=True):
-            values = list(study.grid.get(option, (None,)))
+            values = list(study.axes.get(option, (None,)))
             xs, ticks = _axis(values)
             for label, by_value in _lines(study, option, runs, rows).items():
                 ys, lo, hi = [], [], []

@@ -1,7 +1,8 @@
 """Study files: a scenario, a mode, repetitions, fixed run options and a grid of them.
 
 ```toml
-scenario = "two-walls"        # built-in name, or a path (relative to this file, then cwd)
+scenario = "two-walls"        # built-in name, or a path (relative to this file, then cwd);
+                              # or a list of them: the slowest axis of the grid
 mode = "launch"               # "launch" (the swarm, default) or "sim" (one process)
 seeds = [1, 2, 3]             # or seeds = { first = 1, count = 20 }
 timeout_s = 1800              # optional: a run still going after this is ended [wall s]
@@ -48,39 +49,80 @@ class Study:
 
     source: str  # the study file [path]
     name: str
-    scenario: str  # as the runs are given it: a built-in name or an absolute path
+    scenario: str  # a built-in name or an absolute path; several: their labels, joined
     mode: Mode
     seeds: tuple[int, ...]
     fixed: Mapping[str, Any]  # option name -> checked value
     grid: Mapping[str, tuple[Any, ...]]  # option name -> checked values, in file order
     timeout_s: float  # [wall s]
     description: str = ""
+    scenarios: tuple[str, ...] = ()  # every scenario, as runs are given it (default: scenario)
+
+    def __post_init__(self) -> None:
+        if not self.scenarios:
+            object.__setattr__(self, "scenarios", (self.scenario,))
 
     @property
     def varied(self) -> tuple[str, ...]:
-        return tuple(self.grid)
+        return tuple(self.axes)
+
+    @property
+    def axes(self) -> dict[str, tuple[Any, ...]]:
+        """What varies between cells: the scenario (when there are several), then the grid."""
+        if len(self.scenarios) == 1:
+            return dict(self.grid)
+        return {"scenario": tuple(scenario_label(s) for s in self.scenarios), **self.grid}
 
     def to_json(self) -> dict[str, Any]:
         def plain(v: Any) -> Any:
             return list(v) if isinstance(v, tuple) else v
-        return {"source": self.source, "name": self.name, "scenario": self.scenario,
+        return {"source": self.source, "name": self.name,
+                "scenario": self.scenario if len(self.scenarios) == 1 else list(self.scenarios),
                 "mode": self.mode, "seeds": list(self.seeds), "timeout_s": self.timeout_s,
                 "description": self.description,
                 "fixed": {k: plain(v) for k, v in self.fixed.items()},
                 "grid": {k: [plain(v) for v in vs] for k, vs in self.grid.items()}}
 
 
-def _scenario_ref(value: Any, here: Path, problems: list[tuple[str, str]]) -> str | None:
+def scenario_label(ref: str) -> str:
+    """How a study's cell names a scenario: a built-in name as is, a file by its stem."""
+    return ref if ref in builtin_names() else Path(ref).stem
+
+
+def _scenario_refs(value: Any, here: Path, problems: list[tuple[str, str]]
+                   ) -> tuple[str, ...]:
+    """The scenario, or the list of scenarios, each resolved (problems: each one named)."""
+    if not isinstance(value, list):
+        one = _scenario_ref(value, here, problems, "scenario")
+        return () if one is None else (one,)
+    if not value:
+        problems.append(("scenario", "expected a scenario or a non-empty list of them, got []"))
+    refs: list[str] = []
+    for i, v in enumerate(value):
+        ref = _scenario_ref(v, here, problems, f"scenario[{i}]")
+        if ref is None:
+            continue
+        clash = [r for r in refs if scenario_label(r) == scenario_label(ref)]
+        if clash:
+            problems.append((f"scenario[{i}]", f"{v!r} is named {scenario_label(ref)!r} in the "
+                                               f"study's tables, as {clash[0]!r} already is"))
+            continue
+        refs.append(ref)
+    return tuple(refs)
+
+
+def _scenario_ref(value: Any, here: Path, problems: list[tuple[str, str]],
+                  field: str) -> str | None:
     if not isinstance(value, str) or not value:
-        problems.append(("scenario", f"expected a built-in name ({', '.join(builtin_names())}) "
-                                     f"or a path to a scenario TOML file, got {value!r}"))
+        problems.append((field, f"expected a built-in name ({', '.join(builtin_names())}) "
+                                f"or a path to a scenario TOML file, got {value!r}"))
         return None
     if value in builtin_names():
         return value
     for cand in (here / value, Path(value)):
         if cand.is_file():
             return str(cand.resolve())
-    problems.append(("scenario", f"no built-in scenario or file {value!r} (looked beside the "
+    problems.append((field, f"no built-in scenario or file {value!r} (looked beside the "
                                  f"study file and in the working directory); built-in ones: "
                                  f"{', '.join(builtin_names())}"))
     return None
@@ -192,7 +234,7 @@ def read_study(path: str | Path) -> Study:
     problems: list[tuple[str, str]] = []
     for key in sorted(set(data) - set(TOP_KEYS)):
         problems.append((key, unknown_key_message(key, TOP_KEYS, noun="key")))
-    scenario = _scenario_ref(data.get("scenario"), p.parent, problems)
+    scenarios = _scenario_refs(data.get("scenario"), p.parent, problems)
     mode = data.get("mode", "launch")
     if mode not in MODES:
         problems.append(("mode", f"expected one of {', '.join(MODES)}, got {mode!r}"))
@@ -217,7 +259,7 @@ def read_study(path: str | Path) -> Study:
                                         "not both"))
     if problems:
         raise StudyError.from_problems(source, problems)
-    assert scenario is not None
-    return Study(source=source, name=str(name), scenario=scenario, mode=mode,
+    label = scenarios[0] if len(scenarios) == 1 else ", ".join(map(scenario_label, scenarios))
+    return Study(source=source, name=str(name), scenario=label, mode=mode,
                  seeds=seeds, fixed=fixed, grid=grid, timeout_s=float(timeout),
-                 description=str(desc))
+                 description=str(desc), scenarios=scenarios)

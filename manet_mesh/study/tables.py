@@ -69,8 +69,9 @@ FAULT_OPTIONS = ("kill", "pause", "restart", "partition", "degrade", "faults", "
 
 
 def _baseline_key(run: Run) -> tuple[Any, ...]:
-    """What a run is apart from its faults: its seed and its other options."""
-    return (run.seed, tuple((k, v) for k, v in run.options if k not in FAULT_OPTIONS))
+    """What a run is apart from its faults: its scenario, seed and other options."""
+    return (run.scenario, run.seed,
+            tuple((k, v) for k, v in run.options if k not in FAULT_OPTIONS))
 
 
 def _faulty(run: Run) -> bool:
@@ -105,7 +106,7 @@ def run_rows(study: Study, runs: Sequence[Run], rows: Mapping[str, Mapping[str, 
         row = rows.get(r.run_id)
         if row is None or row.get("status") == "interrupted":
             continue
-        out.append({"run_id": r.run_id, "scenario": study.scenario, "mode": r.mode,
+        out.append({"run_id": r.run_id, "scenario": r.scenario, "mode": r.mode,
                     "seed": r.seed, **r.option_map, **row,
                     "goal_delay_s": delays.get(r.run_id)})
     return out
@@ -184,7 +185,7 @@ def summary_markdown(study: Study, table: Sequence[Mapping[str, Any]]) -> str:
     """summary.md: the per-cell summary as a Markdown table a reader can paste (the same
     numbers as summary.csv, rounded for reading)."""
     faults = any(_finite(r.get("detect_s_median")) for r in table)
-    head = [*study.grid, "n", "success [Wilson 95%]", "goal time, median [95%] (reached)",
+    head = [*study.axes, "n", "success [Wilson 95%]", "goal time, median [95%] (reached)",
             "chain epochs, median [95%]", "bridge held, median"]
     if faults:
         head += ["detect_s, median", "recover_s, median", "bridge down [s], median"]
@@ -195,7 +196,7 @@ def summary_markdown(study: Study, table: Sequence[Mapping[str, Any]]) -> str:
         rate = r["success_rate"]
         success = (f"{r['successes']}/{r['n']} = {rate:.0%} [{r['success_ci_low']:.0%}, "
                    f"{r['success_ci_high']:.0%}]" if r["n"] else "-")
-        cells = [cell_text(r.get(k)) for k in study.grid] + [
+        cells = [cell_text(r.get(k)) for k in study.axes] + [
             str(r["n"]) + (f" ({r['n_error']} errors)" if r["n_error"] else "")
             + (f" ({r['n_flagged']} flagged)" if r["n_flagged"] else ""),
             success, f"{_interval(r, 'goal_time_s', '.1f')} ({r['goal_reached_n']})",
