@@ -100,3 +100,18 @@ def test_an_antenna_resting_on_a_wall_clearance_is_free_to_leave_it() -> None:
     levels = antenna_levels(4, p, 0.0, known, (3, 4, 7), 7, 11, lim, walls, 0.5, Tuning())
     sol = solve(levels, p, 1.5)
     assert sol.v[0] > 1.0, sol
+
+
+def test_a_way_pointed_into_a_corner_the_node_is_held_off_by_goes_round_it() -> None:
+    """u-turn seed 514: antenna-4 6 m from the divider's end, its way to antenna-1 passing
+    0.05 m from the end (not crossing it): the pull pointed radially into the end and the node
+    crept at 3 cm/s for 28 s.  It now takes the detour point past the end."""
+    tasks = detour_tasks((-3.7, 74.7), (6.0, 62.6), U_TURN, 6.0, 0.5, Tuning(), reach=12.0)
+    assert [t.name for t in tasks] == ["detour"]
+    assert tasks[0].goal == pytest.approx((0.0, 77.0))  # type: ignore[union-attr]
+
+
+def test_a_node_standing_off_a_corner_slides_round_it_without_a_detour() -> None:
+    """u-turn seed 525: 6.9 m from the end, the way passing 3.1 m from it: the pull slides
+    the node round the end by itself (a detour would send it back to the detour point)."""
+    assert detour_tasks((1.0, 76.8), (6.0, 62.0), U_TURN, 6.0, 0.5, Tuning(), reach=12.0) == []

@@ -178,8 +178,9 @@ def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float
     """Below the pull: go round a wall that blocks the straight way to `target`.
 
     Pulled straight at a wall, a node stops dead on it: the pull has no component along the
-    wall for the null space to keep (a local minimum of any local obstacle avoidance).  When
-    the segment p -> target crosses a wall the node is pressed against, and the pull wants it
+    wall for the null space to keep (a local minimum of any local obstacle avoidance).  When the
+    node is pressed against a wall, the segment p -> target crosses a wall or points nearly
+    straight into a corner it is held off by (visibility.in_the_way), and the pull wants it
     closer (farther than `reach` [m] from the target), it heads for the first detour point on
     the shortest way round the walls (control/visibility.py): `clearance` + DETOUR_MARGIN
     beyond a wall's end or convex corner, from where it sees round it; obstacle avoidance keeps
@@ -187,11 +188,10 @@ def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float
     """
     if not tuning.detour or math.dist(p, target) <= reach:
         return []
-    way = (p[0], p[1], target[0], target[1])
-    if not any(closest_point_on_segment(p[0], p[1], seg)[2] <= clearance + 1.0
-               and segments_cross(way, seg) for seg in walls):
+    if not any(closest_point_on_segment(p[0], p[1], seg)[2] <= clearance + 1.0 for seg in walls):
         return []
-    point = first_waypoint(corner_graph(tuple(walls), clearance + DETOUR_MARGIN), p, target)
+    graph = corner_graph(tuple(walls), clearance + DETOUR_MARGIN)
+    point = first_waypoint(graph, p, target, clearance)
     return [] if point is None else [PositionTask("detour", point, gain)]
 
 

@@ -36,6 +36,8 @@ Vec = tuple[float, float]
 
 JOIN_TOL = 1e-6  # endpoints closer than this are one joint [m]
 ARRIVED = 1.0  # a detour point this close counts as reached: aim at the next one [m]
+GRAZE_TOL = 0.5  # a node this close to a corner's clearance is held off by it [m]
+GRAZE_SHARE = 0.5  # a way passing a corner closer than this x clearance grazes it [1]
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,8 @@ class CornerGraph:
     """Detour points of one wall set and which pairs see each other."""
 
     walls: tuple[Segment, ...]
-    points: tuple[Vec, ...]  # detour points [m]
+    corners: tuple[Vec, ...]  # the convex corners and free ends themselves [m]
+    points: tuple[Vec, ...]  # their detour points, in the same order [m]
     edges: tuple[tuple[tuple[int, float], ...], ...]  # per point: (other, distance [m])
 
 
@@ -87,6 +90,7 @@ def visible(a: Vec, b: Vec, walls: Sequence[Segment]) -> bool:
 def corner_graph(walls: tuple[Segment, ...], offset: float) -> CornerGraph:
     """Detour points `offset` [m] beyond every convex corner, and their visibility graph."""
     ends_done: list[Vec] = []
+    corners: list[Vec] = []
     points: list[Vec] = []
     for ax, ay, bx, by in walls:
         for x, y in ((ax, ay), (bx, by)):
@@ -95,6 +99,7 @@ def corner_graph(walls: tuple[Segment, ...], offset: float) -> CornerGraph:
             ends_done.append((x, y))
             u = outer_bisector(_directions_at(x, y, walls))
             if u is not None:
+                corners.append((x, y))
                 points.append((x + offset * u[0], y + offset * u[1]))
     edges: list[list[tuple[int, float]]] = [[] for _ in points]
     for i, p in enumerate(points):
@@ -104,18 +109,41 @@ def corner_graph(walls: tuple[Segment, ...], offset: float) -> CornerGraph:
                 d = math.dist(p, q)
                 edges[i].append((j, d))
                 edges[j].append((i, d))
-    return CornerGraph(walls, tuple(points), tuple(tuple(e) for e in edges))
+    return CornerGraph(walls, tuple(corners), tuple(points), tuple(tuple(e) for e in edges))
 
 
-def first_waypoint(graph: CornerGraph, start: Vec, target: Vec) -> Vec | None:
+def in_the_way(graph: CornerGraph, start: Vec, target: Vec, clearance: float) -> bool:
+    """The straight way start -> target crosses a wall, or is pointed nearly straight into a
+    corner the node is held off by `clearance` [m] (within clearance + GRAZE_TOL of it).
+
+    Why the second: a way that grazes a wall's end points the pull radially into the end,
+    and the avoidance of that end then holds the node (u-turn seed 514: an antenna crept at
+    3 cm/s for 28 s).  Passing the corner at d < clearance, the pull keeps d / clearance of
+    itself along the avoidance circle and slides the node round; below GRAZE_SHARE of it, the
+    corner is gone round by the graph instead.  A node standing off the corner (u-turn seed
+    525, 6.9 m from it, the way 3.1 m past it) slides round it by itself.
+    """
+    if not visible(start, target, graph.walls):
+        return True
+    way = (start[0], start[1], target[0], target[1])
+    for cx, cy in graph.corners:
+        if math.hypot(start[0] - cx, start[1] - cy) <= clearance + GRAZE_TOL \
+                and closest_point_on_segment(cx, cy, way)[2] < GRAZE_SHARE * clearance:
+            return True
+    return False
+
+
+def first_waypoint(graph: CornerGraph, start: Vec, target: Vec,
+                   clearance: float = 0.0) -> Vec | None:
     """The first detour point on the shortest way start -> target round the walls.
 
-    None when the target is in plain sight (no detour needed) or no way round exists.  A node
-    within ARRIVED of the detour point it would aim at aims at the point after it instead
-    (the target itself, if that point sees it), so it does not hold still on a reached one.
+    None when nothing is `in_the_way` for a node held `clearance` [m] off the walls (no
+    detour needed), or no way round exists.  A node within ARRIVED of the detour point it
+    would aim at aims at the point after it instead (the target itself, if that point sees
+    it), so it does not hold still on a reached one.
     """
     walls = graph.walls
-    if visible(start, target, walls):
+    if not in_the_way(graph, start, target, clearance):
         return None
     pts = graph.points
     n = len(pts)
