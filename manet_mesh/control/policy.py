@@ -28,7 +28,7 @@ from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
 from manet_mesh.control.visibility import corner_graph, first_waypoint
-from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
+from manet_mesh.geometry import Segment, closest_point_on_segment
 
 PriorityMode = Literal["anchored", "paper"]
 DETOUR_MARGIN = 1.0  # detour points lie this much beyond a corner's clearance [m]
