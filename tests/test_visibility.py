@@ -8,13 +8,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from manet_mesh.control.policy import Heard, Limits, Tuning, antenna_levels, detour_tasks
+from manet_mesh.control.policy import (
+    Heard,
+    Limits,
+    Tuning,
+    antenna_levels,
+    chain_rank,
+    detour_tasks,
+)
 from manet_mesh.control.srtp import solve
 from manet_mesh.control.visibility import (
     ARRIVED,
     corner_graph,
     first_waypoint,
     outer_bisector,
+    round_body,
     visible,
 )
 from manet_mesh.geometry import Segment, closest_point_on_segment
@@ -115,3 +123,37 @@ def test_a_node_standing_off_a_corner_slides_round_it_without_a_detour() -> None
     """u-turn seed 525: 6.9 m from the end, the way passing 3.1 m from it: the pull slides
     the node round the end by itself (a detour would send it back to the detour point)."""
     assert detour_tasks((1.0, 76.8), (6.0, 62.0), U_TURN, 6.0, 0.5, Tuning(), reach=12.0) == []
+
+
+def test_a_body_dead_ahead_is_passed_beside_it() -> None:
+    """room-door seed 505: the robot 3 m below the base, its via point straight behind it,
+    held on the base's rim for 219 s.  It steps aside, to its left when dead ahead."""
+    beside = round_body((0.0, -3.0), (0.0, 28.0), [((0.0, 0.0), 3.0)])
+    assert beside == pytest.approx((-4.0, 0.0))
+    right = round_body((0.5, -3.0), (0.5, 28.0), [((0.0, 0.0), 3.0)])  # centre left of the way
+    assert right is not None and right[0] > 0.0
+    assert round_body((2.0, -3.0), (2.0, 28.0), [((0.0, 0.0), 3.0)]) is None  # passes by
+    assert round_body((0.0, -9.0), (0.0, 28.0), [((0.0, 0.0), 3.0)]) is None  # not held yet
+    assert round_body((0.0, -3.0), (0.0, 2.0), [((0.0, 0.0), 3.0)]) is None  # it is the target
+
+
+def test_right_of_way_runs_from_the_agent_down_the_chain_then_spares_then_the_rest() -> None:
+    order, agent = (4, 2, 7, 5), 9  # agent's antenna 7 (hook 2): 5 is a spare
+    ranks = [chain_rank(j, order, 2, agent) for j in (agent, 7, 2, 4, 5, 3)]
+    assert ranks == sorted(ranks, reverse=True) and len(set(ranks)) == len(ranks)
+
+
+def test_an_antenna_gives_way_to_the_agents_antenna_in_a_door() -> None:
+    """room-door seed 515: a spare below the door, the agent's antenna 6 m from it, both
+    pulled through: the spare backs off (give-way active, moving away), the other does not."""
+    lim = {i: Limits(16.0, 6.0, 24.0, 1.5) for i in range(9)}
+    order, agent = (3, 1, 6), 8
+    spare, hook = (9.5, 14.0), (3.5, 14.0)
+    others = {3: Heard((0.0, 2.0), (0.0, 0.0), 0.0), agent: Heard((6.8, 29.8), (0.0, 0.0), 0.0)}
+    known = {**others, 1: Heard(hook, (0.0, 0.0), 0.0)}
+    lv = antenna_levels(6, spare, 0.0, known, order, 1, agent, lim, (), 0.5, Tuning())
+    sol = solve(lv, spare, 1.5)
+    assert "give-way-1" in sol.active and sol.v[0] > 0.0  # away from antenna-1
+    known = {**others, 6: Heard(spare, (0.0, 0.0), 0.0)}
+    lv = antenna_levels(1, hook, 0.0, known, order, 1, agent, lim, (), 0.5, Tuning())
+    assert not any(t.name.startswith("give-way") for level in lv for t in level)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
-from manet_mesh.control.visibility import corner_graph, first_waypoint
+from manet_mesh.control.visibility import corner_graph, first_waypoint, round_body
 from manet_mesh.geometry import Segment, closest_point_on_segment
 
 PriorityMode = Literal["anchored", "paper"]
@@ -48,6 +48,7 @@ class Tuning:
     chain_margin: bool = True  # new chains keep 2 v_max T below r_max (supervisor.py)
     detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
     spread: float = 1.8  # lowest priority: keep this many d_min from other bodies [1]
+    give_way: float = 1.5  # keep this many d_min from bodies ahead on the chain (<= 1: off) [1]
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
     predict_horizon: float = 0.5  # dead-reckon a neighbour's pose by at most this age [s]
 
@@ -55,7 +56,7 @@ class Tuning:
     def literal(cls) -> Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
         return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper",
-                   spares_advance=False, detour=False, spread=1.0,
+                   spares_advance=False, detour=False, spread=1.0, give_way=0.0,
                    chain_margin=False, predict_horizon=0.0)
 
 
@@ -195,6 +196,58 @@ def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float
     return [] if point is None else [PositionTask("detour", point, gain)]
 
 
+def bodies_in(avoid: Sequence[Task]) -> list[tuple[Vec, float]]:
+    """(centre, avoidance bound) of every body among a node's avoidance tasks."""
+    return [(t.q, t.lo) for t in avoid
+            if isinstance(t, DistanceTask) and not t.name.startswith("avoid-wall-")]
+
+
+def round_body_tasks(p: Vec, target: Vec, avoid: Sequence[Task], gain: float,
+                     tuning: Tuning) -> list[Task]:
+    """Below the pull: step aside from a body the way to `target` runs straight into
+    (visibility.round_body), where the avoidance of that body would hold the node still."""
+    if not tuning.detour:
+        return []
+    beside = round_body(p, target, bodies_in(avoid))
+    return [] if beside is None else [PositionTask("round-body", beside, gain)]
+
+
+def chain_rank(node: int, order: Sequence[int], hook: int, agent: int) -> int:
+    """Right of way between bodies: higher goes first.  The agent, then the chain from the
+    agent's antenna back to the base, then the spares beyond the agent's antenna, then the
+    antennas no chain holds; the base has none (it cannot give way, and is kept by all)."""
+    n = len(order)
+    if node == agent:
+        return 2 * n + 1
+    if node in order:
+        pos = order.index(node)
+        return n + pos if pos <= hook else pos - n  # spares: below every chain member
+    return -2 * n - 1
+
+
+def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
+                   order: Sequence[int], hook: int, agent: int, d_min: float, gain: float,
+                   tuning: Tuning) -> list[Task]:
+    """Below the base-side link, above the pull: keep `give_way` d_min from every body with
+    right of way over this one (`chain_rank`).
+
+    Bodies only keep d_min from each other, symmetrically, so in a passage narrower than
+    two clearances (a door) two antennas that both want through hold each other still
+    (room-door seed 515: the agent's antenna, a chain member behind it and a spare, jammed
+    below the door for 175 s).  The one with less right of way now backs off first, as far
+    as its own base-side link allows, and the chain files through in order.
+    """
+    if tuning.give_way <= 1.0:
+        return []
+    mine = chain_rank(me, order, hook, agent)
+    lo = tuning.give_way * d_min
+    return [DistanceTask(f"give-way-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
+            for j, h in sorted(known.items())
+            if j != 0 and now - h.t <= tuning.stale_after
+            and chain_rank(j, order, hook, agent) > mine
+            and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
+
+
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
     """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
     return DistanceTask(name, h.pos, 0.0, hi, gain, _away_from(me, other), h.vel)
@@ -214,15 +267,17 @@ def antenna_levels(
     def lim(other: int, margin: float) -> float:
         return min(own.d_max, limits[other].d_max) - margin
 
+    hook = order.index(agent_link) if agent_link in order else len(order) - 1
     if me not in order:  # not chained: rejoin the closest chained node heard of
         anchors = [j for j in (0, *order) if j in known]
         if not anchors:
             return [avoid]
         j = min(anchors, key=lambda a: math.dist(p, known[a].pos))
-        return [avoid, [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]]
+        way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning)
+        return [avoid, way,
+                [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]]
     pos = order.index(me)
     prev = order[pos - 1] if pos > 0 else 0
-    hook = order.index(agent_link) if agent_link in order else len(order) - 1
     keep_prev: list[Task] = []
     if prev in known:
         keep_prev.append(link_task("keep-prev", me, prev, known[prev],
@@ -238,30 +293,35 @@ def antenna_levels(
             for _ in (0,) if agent_link == me and agent in known]
         return [avoid, keep_agent, keep_next, keep_prev]
     spread = spread_tasks(me, p, now, known, own.d_min, gain, tuning)
+    way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning)
     if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
         if not tuning.spares_advance:
-            return [avoid, keep_prev, spread]
+            return [avoid, keep_prev, way, spread]
         heard_agent = agent in known and now - known[agent].t <= tuning.stale_after
         goal = agent if heard_agent else prev  # out of the agent's range: close up the chain
         if goal not in known:
-            return [avoid, keep_prev, spread]
+            return [avoid, keep_prev, way, spread]
         advance: list[Task] = [DistanceTask("advance", known[goal].pos, 0.0,
                                             tuning.advance_to * own.d_min, gain,
                                             _away_from(me, goal))]
-        detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning,
-                              tuning.advance_to * own.d_min)
-        return [avoid, keep_prev, detour or advance, spread]
+        reach = tuning.advance_to * own.d_min
+        detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning, reach)
+        if not detour and math.dist(p, known[goal].pos) > reach:
+            detour = round_body_tasks(p, known[goal].pos, avoid, gain, tuning)
+        return [avoid, keep_prev, way, detour or advance, spread]
     outward = agent if pos == hook else order[pos + 1]
     if outward not in known:
-        return [avoid, keep_prev, spread]
+        return [avoid, keep_prev, way, spread]
     name = "keep-agent" if outward == agent else "keep-next"
     pull: list[Task] = [link_task(name, me, outward, known[outward],
                                   lim(outward, tuning.follow_margin), gain)]
     # Pulling straight into a wall is pointless (the outward node's keep-prev, not this pull,
     # keeps the link): go round the wall instead.
-    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning,
-                          lim(outward, tuning.follow_margin))
-    return [avoid, keep_prev, detour or pull, spread]
+    reach = lim(outward, tuning.follow_margin)
+    detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
+    if not detour and math.dist(p, known[outward].pos) > reach:
+        detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
+    return [avoid, keep_prev, way, detour or pull, spread]
 
 
 def robot_levels(
@@ -277,14 +337,15 @@ def robot_levels(
     its link to the base), which cannot give way without breaking the chain.
     """
     own = limits[me]
-    levels: list[list[Task]] = [
-        avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
-                        own.d_min * tuning.agent_yield, limits)]
+    avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
+                            own.d_min * tuning.agent_yield, limits)
+    levels: list[list[Task]] = [avoid]
     if attached is None:  # the chain links no antenna to it: a robot waits for one (the
         return levels      # elected chain was empty), it does not drive off out of reach
     if attached in known:
         hi = min(own.d_max, limits[attached].d_max) - tuning.anchor_margin
         levels.append([link_task("keep-attached", me, attached, known[attached], hi, gain)])
-    if goal is not None:
-        levels.append([PositionTask("goal", goal, gain)])
+    if goal is not None:  # stepping aside from a body in the way is part of the goal task
+        levels.append(round_body_tasks(p, goal, avoid, gain, tuning)
+                      or [PositionTask("goal", goal, gain)])
     return levels

@@ -38,6 +38,7 @@ JOIN_TOL = 1e-6  # endpoints closer than this are one joint [m]
 ARRIVED = 1.0  # a detour point this close counts as reached: aim at the next one [m]
 GRAZE_TOL = 0.5  # a node this close to a corner's clearance is held off by it [m]
 GRAZE_SHARE = 0.5  # a way passing a corner closer than this x clearance grazes it [1]
+ROUND_MARGIN = 1.0  # round_body's point lies this much beyond the body's bound [m]
 
 
 @dataclass(frozen=True)
@@ -179,3 +180,34 @@ def first_waypoint(graph: CornerGraph, start: Vec, target: Vec,
     if math.dist(start, pts[i]) >= ARRIVED:
         return pts[i]
     return target if hop[i] < 0 else pts[hop[i]]
+
+
+def round_body(start: Vec, target: Vec, bodies: Sequence[tuple[Vec, float]]) -> Vec | None:
+    """A point beside the body the way start -> target runs straight into, or None.
+
+    Walls have corners to go round; a body (the base, an antenna that stands) is a disk of
+    radius `lo` (its avoidance bound) and has none, so a node driven straight at one stops on
+    its rim: the pull is radial, its avoidance holds it, and nothing moves it sideways
+    (room-door seed 505: the robot stood 3 m below the base for 219 s, its via point straight
+    behind the base).  For the first body the node is held off by (within lo + GRAZE_TOL)
+    whose centre the way passes closer than GRAZE_SHARE x lo, ahead of the node and short of
+    the target (a body at the target is where the node is going, not in its way), the point
+    `lo + ROUND_MARGIN` from the centre, square to the way, on the node's side of it (the
+    left, looking along the way, when it is dead ahead).
+    """
+    dx, dy = target[0] - start[0], target[1] - start[1]
+    length = math.hypot(dx, dy)
+    if length <= 0.0:
+        return None
+    ux, uy = dx / length, dy / length
+    for (qx, qy), lo in bodies:
+        rx, ry = qx - start[0], qy - start[1]
+        ahead = rx * ux + ry * uy  # [m] along the way
+        side = ux * ry - uy * rx  # [m] the centre's offset left (+) of the way
+        if math.hypot(rx, ry) > lo + GRAZE_TOL or not 0.0 < ahead < length - lo \
+                or abs(side) >= GRAZE_SHARE * lo:
+            continue
+        k = 1.0 if side <= 0.0 else -1.0  # pass on the side away from the centre
+        r = lo + ROUND_MARGIN
+        return qx - k * uy * r, qy + k * ux * r
+    return None
