@@ -383,9 +383,30 @@ def test_obstacle_and_comfort_in_priority_order_report_active_names() -> None:
     far = DistanceTask("avoid-3", (50.0, 50.0), 6.0, math.inf, K)  # irrelevant
     hold = PositionTask("goal", p, K)  # always active, asks for no motion
     sol = solve([[wall, far], [keep], [hold]], p, 10.0)
+    # both push +y: held at its rate, the wall would slow keep-prev's 2 m/s to 0.5 m/s, and
+    # keep-prev alone recedes from the wall faster than the wall asks: the wall is let go
+    # (set-based tasks are inequalities), keep-prev governs y
+    assert sol.active == ("keep-prev", "goal")
+    assert sol.v_raw == pytest.approx((0.0, K * 4.0))
+    # the wall on the other side: the two conflict, the wall wins, keep-prev is projected out
+    wall = DistanceTask("avoid-wall-0", (0.0, 9.0), 10.0, math.inf, K)  # 1 m inside
+    sol = solve([[wall, far], [keep], [hold]], p, 10.0)
     assert sol.active == ("avoid-wall-0", "keep-prev", "goal")
-    # both push +y; the wall's rate K*1 = 0.5 governs y exactly, keep-prev is projected out
-    assert sol.v_raw == pytest.approx((0.0, 0.5))
+    assert sol.v_raw == pytest.approx((0.0, -0.5))
+
+
+def test_a_task_held_at_its_bound_lets_go_when_a_lower_task_moves_deeper_into_its_band(
+) -> None:
+    """two-walls seed 2 (issue 12): a spare 15.504 m from its base-side neighbour, its
+    keep-prev (<= 15.5) held it *at* 15.5 (rate -0.002 m/s) while its advance toward the same
+    neighbour asked for -3.25 m/s: held as an equality, the bound forbade going deeper."""
+    p = (0.0, 0.0)
+    prev = (15.504, 0.0)
+    keep = DistanceTask("keep-prev", prev, 0.0, 15.5, K)
+    advance = DistanceTask("advance", prev, 0.0, 9.0, K)
+    sol = solve([[keep], [advance]], p, 10.0)
+    assert sol.active == ("advance",)
+    assert sol.v_raw[0] == pytest.approx(K * (15.504 - 9.0))
 
 
 @pytest.mark.parametrize(

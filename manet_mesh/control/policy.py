@@ -49,6 +49,7 @@ class Tuning:
     detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
     spread: float = 1.8  # lowest priority: keep this many d_min from other bodies [1]
     give_way: float = 1.5  # keep this many d_min from bodies ahead on the chain (<= 1: off) [1]
+    straighten: bool = True  # chain members drift to the midpoint of their two links' ends
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
     predict_horizon: float = 0.5  # dead-reckon a neighbour's pose by at most this age [s]
 
@@ -57,6 +58,7 @@ class Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
         return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper",
                    spares_advance=False, detour=False, spread=1.0, give_way=0.0,
+                   straighten=False,
                    chain_margin=False, predict_horizon=0.0)
 
 
@@ -121,6 +123,42 @@ def _as_heard(h: Heard, now: float, horizon: float) -> Heard:
                  h.held)
 
 
+STRAIGHTEN_GAIN = 0.5  # the midpoint drift's gain, x the scenario's [1]
+JOINT_TOL = 1e-6  # a wall's end this close to another wall is a joint of the two [m]
+
+
+def wall_tasks(p: Vec, walls: Sequence[Segment], clearance: float, gain: float,
+               tuning: Tuning) -> list[DistanceTask]:
+    """Eq. (17) for the walls near `p`, less the ones another wall's task already implies.
+
+    Beside a corner where two walls meet, the closest point of one wall is the corner, which
+    lies on the other wall: keeping `clearance` from the other wall (never farther than the
+    corner) keeps it from the corner too.  As two tasks, their rows are near-parallel with
+    slightly different rates, the pair fixes the whole plane and no lower task can act
+    (zig-zag seed 518: the robot stood 330 s at the corridor's entrance corner).  So a wall
+    whose closest point is an end of it lying on a nearer wall (or on an equally near one of
+    lower index) has no task.  Walls met at their interiors (both sides of a corridor, the
+    two walls of an inside corner) each keep theirs.
+    """
+    near: list[tuple[int, float, float, float]] = []  # wall index, closest point, distance
+    for w, seg in enumerate(walls):
+        cx, cy, dist = closest_point_on_segment(p[0], p[1], seg)
+        if dist < clearance + tuning.avoid_horizon:
+            near.append((w, cx, cy, dist))
+    tasks = []
+    for w, cx, cy, dist in near:
+        ax, ay, bx, by = walls[w]
+        at_end = (cx, cy) == (ax, ay) or (cx, cy) == (bx, by)
+        if at_end and any(
+                (d2 < dist or (d2 == dist and w2 < w))
+                and closest_point_on_segment(cx, cy, walls[w2])[2] <= JOINT_TOL
+                for w2, _, _, d2 in near if w2 != w):
+            continue
+        tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), clearance, math.inf, gain,
+                                  _away_from(1, 0)))
+    return tasks
+
+
 def avoidance_tasks(
     me: int, p: Vec, now: float, known: Mapping[int, Heard], walls: Sequence[Segment],
     body_clearance: float, wall_clearance: float, gain: float, tuning: Tuning,
@@ -140,12 +178,7 @@ def avoidance_tasks(
     `tuning.predict_horizon`; that is undone for it).  `free_clearance`, when given, applies
     to bodies that did not report themselves held.
     """
-    tasks: list[Task] = []
-    for w, seg in enumerate(walls):
-        cx, cy, dist = closest_point_on_segment(p[0], p[1], seg)
-        if dist < wall_clearance + tuning.avoid_horizon:
-            tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
-                                      gain, _away_from(1, 0)))
+    tasks: list[Task] = list(wall_tasks(p, walls, wall_clearance, gain, tuning))
     for j, h in sorted(known.items()):
         silent = now - h.t > tuning.stale_after
         if silent:
@@ -321,7 +354,12 @@ def antenna_levels(
     detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
     if not detour and math.dist(p, known[outward].pos) > reach:
         detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
-    return [avoid, keep_prev, way, detour or pull, spread]
+    even: list[Task] = []
+    if tuning.straighten and prev in known:
+        a, b = known[prev].pos, known[outward].pos
+        even = [PositionTask("straighten", (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])),
+                             STRAIGHTEN_GAIN * gain)]
+    return [avoid, keep_prev, way, detour or pull, even, spread]
 
 
 def robot_levels(

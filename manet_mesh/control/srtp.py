@@ -139,28 +139,55 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
         fixed.append(rows)
     active: dict[int, Row] = {}  # index into band -> its row at the held bound
 
-    def compose_active() -> Vec:
-        if not active:
+    def compose_with(chosen: dict[int, Row]) -> Vec:
+        if not chosen:
             return compose(fixed)
         per_level = [list(rows) for rows in fixed]
-        for bi in sorted(active):
-            per_level[band[bi][0]].append(active[bi])
+        for bi in sorted(chosen):
+            per_level[band[bi][0]].append(chosen[bi])
         return compose(per_level)
 
-    v = compose_active()
+    def needed(bi: int, v: Vec) -> float | None:
+        _, task, sigma, jx, jy, rel = band[bi]
+        return task.needed_bound(sigma, jx * v[0] + jy * v[1] + rel)
+
+    def grow(v: Vec, keep_off: set[int]) -> Vec:
+        for _ in range(len(band)):
+            for bi in range(len(band)):  # highest priority first
+                if bi in active or bi in keep_off:
+                    continue
+                bound = needed(bi, v)
+                if bound is not None:
+                    _, task, sigma, jx, jy, rel = band[bi]
+                    active[bi] = Row(jx, jy, task.gain * (bound - sigma) - rel)
+                    break
+            else:
+                return v
+            v = compose_with(active)
+        return v
+
+    v = grow(compose_with(active), set())
+    # An active band task holds sigma *at* its bound (an equality row), which also forbids
+    # moving deeper into the band.  When the motion without it keeps the band anyway (a
+    # lower task pulls the node away from the bound), it leaves the active set: set-based
+    # tasks are inequalities (Moe et al. 2016).  Each task leaves at most once per step, and
+    # one that the tasks activated after it would push out of its band comes back (last grow).
+    released: set[int] = set()
     for _ in range(len(band)):
-        newly = False
-        for bi, (_, task, sigma, jx, jy, rel) in enumerate(band):  # highest priority first
-            if bi in active:
+        for bi in sorted(active):
+            if bi in released:
                 continue
-            bound = task.needed_bound(sigma, jx * v[0] + jy * v[1] + rel)
-            if bound is not None:
-                active[bi] = Row(jx, jy, task.gain * (bound - sigma) - rel)
-                newly = True
+            trial = {k: r for k, r in active.items() if k != bi}
+            v_without = compose_with(trial)
+            if needed(bi, v_without) is None:
+                del active[bi]
+                released.add(bi)
+                v = grow(v_without, released)
                 break
-        if not newly:
+        else:
             break
-        v = compose_active()
+    if released:
+        v = grow(v, set())
     names = {id(band[bi][1]) for bi in active}
     out = tuple(t.name for level in levels for t in level
                 if not isinstance(t, DistanceTask) or id(t) in names)

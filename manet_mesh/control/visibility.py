@@ -37,7 +37,7 @@ Vec = tuple[float, float]
 JOIN_TOL = 1e-6  # endpoints closer than this are one joint [m]
 ARRIVED = 1.0  # a detour point this close counts as reached: aim at the next one [m]
 GRAZE_TOL = 0.5  # a node this close to a corner's clearance is held off by it [m]
-GRAZE_SHARE = 0.5  # a way passing a corner closer than this x clearance grazes it [1]
+GRAZE_SHARE = 0.2  # a way passing a corner closer than this x clearance grazes it [1]
 ROUND_MARGIN = 1.0  # round_body's point lies this much beyond the body's bound [m]
 
 
