@@ -49,7 +49,7 @@ class Tuning:
     detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
     spread: float = 1.8  # lowest priority: keep this many d_min from other bodies [1]
     give_way: float = 1.5  # keep this many d_min from bodies ahead on the chain (<= 1: off) [1]
-    straighten: bool = True  # chain members drift to the midpoint of their two links' ends
+    straighten: bool = False  # chain members drift to their links' midpoint (measured: worse)
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
     predict_horizon: float = 0.5  # dead-reckon a neighbour's pose by at most this age [s]
 
