@@ -328,12 +328,16 @@ def antenna_levels(
     spread = spread_tasks(me, p, now, known, own.d_min, gain, tuning)
     way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning)
     if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
+        # A spare's base-side link carries no part of the bridge, so giving way outranks it:
+        # a spare held to its neighbour across a door would block the chain member that
+        # needs the door (room-door seed 501).  It stays in radio range of the chain (r_max
+        # is well above d_max) and closes up again once the way is clear.
         if not tuning.spares_advance:
-            return [avoid, keep_prev, way, spread]
+            return [avoid, way, keep_prev, spread]
         heard_agent = agent in known and now - known[agent].t <= tuning.stale_after
         goal = agent if heard_agent else prev  # out of the agent's range: close up the chain
         if goal not in known:
-            return [avoid, keep_prev, way, spread]
+            return [avoid, way, keep_prev, spread]
         advance: list[Task] = [DistanceTask("advance", known[goal].pos, 0.0,
                                             tuning.advance_to * own.d_min, gain,
                                             _away_from(me, goal))]
@@ -341,7 +345,7 @@ def antenna_levels(
         detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning, reach)
         if not detour and math.dist(p, known[goal].pos) > reach:
             detour = round_body_tasks(p, known[goal].pos, avoid, gain, tuning)
-        return [avoid, keep_prev, way, detour or advance, spread]
+        return [avoid, way, keep_prev, detour or advance, spread]
     outward = agent if pos == hook else order[pos + 1]
     if outward not in known:
         return [avoid, keep_prev, way, spread]
