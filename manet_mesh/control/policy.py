@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
 from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
@@ -68,19 +68,22 @@ def predicted(known: Mapping[int, Heard], now: float, horizon: float) -> Mapping
     """
     if horizon <= 0.0:
         return known
-    out: dict[int, Heard] = {}
+    out = dict(known)
     for j, h in known.items():
-        age = min(now - h.t, horizon)  # [s]
+        age = now - h.t  # [s]
         if age > 0.0:
-            h = Heard((h.pos[0] + h.vel[0] * age, h.pos[1] + h.vel[1] * age), h.vel, h.t,
-                      h.held)
-        out[j] = h
+            age = min(age, horizon)
+            out[j] = Heard((h.pos[0] + h.vel[0] * age, h.pos[1] + h.vel[1] * age), h.vel, h.t,
+                           h.held)
     return out
 
 
-@dataclass(frozen=True)
-class Heard:
-    """The latest pose heard from another node, and when."""
+class Heard(NamedTuple):
+    """The latest pose heard from another node, and when.
+
+    A NamedTuple rather than a frozen dataclass, like the tasks (control/tasks.py): one is
+    built per message received and per neighbour dead-reckoned, every step.
+    """
 
     pos: Vec  # [m]
     vel: Vec  # commanded velocity the sender reported [m/s]
@@ -138,24 +141,29 @@ def avoidance_tasks(
     to bodies that did not report themselves held.
     """
     tasks: list[Task] = []
+    px, py = p
+    horizon = tuning.avoid_horizon
+    reach = wall_clearance + horizon  # [m]
     for w, seg in enumerate(walls):
-        cx, cy, dist = closest_point_on_segment(p[0], p[1], seg)
-        if dist < wall_clearance + tuning.avoid_horizon:
+        cx, cy, dist = closest_point_on_segment(px, py, seg)
+        if dist < reach:
             tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
-                                      gain, _away_from(1, 0)))
+                                      gain, (1.0, 0.0)))  # _away_from(1, 0)
+    stale_after = tuning.stale_after
     for j, h in sorted(known.items()):
-        silent = now - h.t > tuning.stale_after
+        silent = now - h.t > stale_after
         if silent:
             if limits is None or j not in limits:
                 continue
             h = _as_heard(h, now, tuning.predict_horizon)  # a stalled body stands still
             if not silent_nearby(p, h, now, limits[j]):
                 continue
-        dist = math.hypot(p[0] - h.pos[0], p[1] - h.pos[1])
+        qx, qy = h.pos
+        dist = math.hypot(px - qx, py - qy)
         lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
-        if dist < lo + tuning.avoid_horizon:
+        if dist < lo + horizon:
             tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
-                                      _away_from(me, j), h.vel))
+                                      (1.0, 0.0) if me > j else (-1.0, 0.0), h.vel))
     return tasks
 
 
@@ -165,10 +173,12 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     if tuning.spread <= 1.0:
         return []
     lo = tuning.spread * d_min
-    return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
+    reach = lo + tuning.avoid_horizon  # [m]
+    stale_after = tuning.stale_after
+    return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
+                         (1.0, 0.0) if me > j else (-1.0, 0.0), h.vel)  # _away_from(me, j)
             for j, h in sorted(known.items())
-            if now - h.t <= tuning.stale_after
-            and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
+            if now - h.t <= stale_after and math.dist(p, h.pos) < reach]
 
 
 def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float,

@@ -21,34 +21,45 @@ counting the neighbour's last heard velocity too), so a bound is approached geom
 never overshot in discrete time, and a node is never held against an obstacle it is already
 leaving.  The active set only grows within a step, so the loop ends after at most (number of
 band tasks) re-solves.
+
+Speed.  A re-solve after a task of level L joins starts at level L: the levels above it have
+the same rows, so the velocity and basis they left are taken from the previous composition
+instead of being recomputed.  Rows are plain (jx, jy, rate) tuples (`Row` is one, named).
+Both only skip work: every float is computed by the same operations in the same order as in
+the straightforward form (recompose everything), which tests/test_srtp.py keeps as a
+reference and compares with exactly.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
-from manet_mesh.control.tasks import DistanceTask, Row, Task, Vec
+from manet_mesh.control.tasks import DistanceTask, Task, Vec
 
 SINGULAR_EPS = 0.1  # singular value below which a level's inverse is damped [1]
 DAMPING_MAX = 0.1  # damping at a fully singular level, lambda_max [1]
 RANK_TOL = 0.05  # sin(angle) under which a row adds no new constrained direction [1]
 
+RowT = tuple[float, float, float]  # (jx, jy, rate): a Row, or the same unnamed
+Basis = tuple[Vec, ...]  # orthonormal directions constrained by the levels above, at most 2
+State = tuple[float, float, Basis]  # (vx, vy, basis) that the levels above a level left
 
-def damped_solve(rows: Sequence[Row]) -> Vec:
+
+def damped_solve(rows: Sequence[RowT]) -> Vec:
     """v = J^# rate for the stacked rows of one level, damped only near singularity.
 
     Works on the 2x2 normal matrix J^T J in closed form: eigen-directions e_i with eigenvalue
     s_i^2, v = sum_i e_i e_i^T J^T rate / (s_i^2 + lambda_i^2).
     """
     a = b = c = gx = gy = 0.0
-    for r in rows:
-        a += r.jx * r.jx
-        b += r.jx * r.jy
-        c += r.jy * r.jy
-        gx += r.jx * r.rate
-        gy += r.jy * r.rate
+    for jx, jy, rate in rows:
+        a += jx * jx
+        b += jx * jy
+        c += jy * jy
+        gx += jx * rate
+        gy += jy * rate
     half_tr = 0.5 * (a + c)
     disc = math.hypot(0.5 * (a - c), b)
     l1, l2 = half_tr + disc, max(half_tr - disc, 0.0)
@@ -60,20 +71,26 @@ def damped_solve(rows: Sequence[Row]) -> Vec:
         ex, ey = ex / norm, ey / norm
     else:  # isotropic (or zero) normal matrix: any orthonormal basis
         ex, ey = 1.0, 0.0
+    # v = sum over the two eigen-directions (ex, ey) and (-ey, ex), written out twice: the
+    # damping lambda^2 (1 - s^2 / eps^2) applies below SINGULAR_EPS only
     vx = vy = 0.0
-    for lam_sq, ux, uy in ((l1, ex, ey), (l2, -ey, ex)):
-        s = math.sqrt(lam_sq)
-        damp = DAMPING_MAX**2 * (1.0 - (s / SINGULAR_EPS) ** 2) if s < SINGULAR_EPS else 0.0
-        den = lam_sq + damp
-        if den <= 1e-300:
-            continue
+    s = math.sqrt(l1)
+    den = l1 + (DAMPING_MAX**2 * (1.0 - (s / SINGULAR_EPS) ** 2) if s < SINGULAR_EPS else 0.0)
+    if den > 1e-300:
+        k = (ex * gx + ey * gy) / den
+        vx += k * ex
+        vy += k * ey
+    ux, uy = -ey, ex
+    s = math.sqrt(l2)
+    den = l2 + (DAMPING_MAX**2 * (1.0 - (s / SINGULAR_EPS) ** 2) if s < SINGULAR_EPS else 0.0)
+    if den > 1e-300:
         k = (ux * gx + uy * gy) / den
         vx += k * ux
         vy += k * uy
     return vx, vy
 
 
-def _project_out(basis: Sequence[Vec], x: float, y: float) -> Vec:
+def _project_out(basis: Basis, x: float, y: float) -> Vec:
     for ux, uy in basis:
         d = ux * x + uy * y
         x -= d * ux
@@ -81,27 +98,51 @@ def _project_out(basis: Sequence[Vec], x: float, y: float) -> Vec:
     return x, y
 
 
-def compose(levels: Sequence[Sequence[Row]]) -> Vec:
-    """SRTP composition of prioritised levels (highest first), see the module docstring."""
-    basis: list[Vec] = []  # orthonormal rows of all levels above [1]
-    vx = vy = 0.0
-    for rows in levels:
+def _compose_from(levels: Sequence[Sequence[RowT]], start: int, state: State,
+                  before: list[State] | None = None,
+                  solved: list[Vec | None] | None = None) -> Vec:
+    """compose() of levels[start:], resumed from the state the levels above `start` left.
+
+    `before[l]`, when given, is set to the state before each level l >= start: what a later
+    re-solve that changes only level l and below resumes from.  `solved[l]` caches level l's
+    own damped_solve, which does not depend on the levels above (None: not solved yet).
+    """
+    vx, vy, basis = state
+    n = len(levels)
+    for li in range(start, n):
+        if before is not None:
+            before[li] = (vx, vy, basis)
+        rows = levels[li]
         if not rows:
             continue
-        if len(basis) >= 2:
-            break  # the plane is fully constrained: lower levels cannot act
-        lx, ly = damped_solve(rows)
-        lx, ly = _project_out(basis, lx, ly)
+        if len(basis) >= 2:  # the plane is fully constrained: lower levels cannot act
+            if before is not None:
+                before[li + 1:] = [(vx, vy, basis)] * (n - li - 1)
+            break
+        if solved is None:
+            lx, ly = damped_solve(rows)
+        else:
+            own = solved[li]
+            if own is None:
+                own = solved[li] = damped_solve(rows)
+            lx, ly = own
+        if basis:
+            lx, ly = _project_out(basis, lx, ly)
         vx += lx
         vy += ly
-        for r in rows:
-            rx, ry = _project_out(basis, r.jx, r.jy)
-            n = math.hypot(rx, ry)
-            if n > RANK_TOL * math.hypot(r.jx, r.jy):  # sin(angle to the span) > RANK_TOL
-                basis.append((rx / n, ry / n))
+        for jx, jy, _ in rows:
+            rx, ry = _project_out(basis, jx, jy) if basis else (jx, jy)
+            norm = math.hypot(rx, ry)
+            if norm > RANK_TOL * math.hypot(jx, jy):  # sin(angle to the span) > RANK_TOL
+                basis = (*basis, (rx / norm, ry / norm))
             if len(basis) >= 2:
                 break
     return vx, vy
+
+
+def compose(levels: Sequence[Sequence[RowT]]) -> Vec:
+    """SRTP composition of prioritised levels (highest first), see the module docstring."""
+    return _compose_from(levels, 0, (0.0, 0.0, ()))
 
 
 def saturate(v: Vec, v_max: float) -> Vec:
@@ -113,8 +154,7 @@ def saturate(v: Vec, v_max: float) -> Vec:
     return v[0] * k, v[1] * k
 
 
-@dataclass(frozen=True, slots=True)
-class Solution:
+class Solution(NamedTuple):
     """A node's commanded velocity for one step and why."""
 
     v: Vec  # saturated command [m/s]
@@ -125,43 +165,49 @@ class Solution:
 def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     """CLIK step (eq. 4) over prioritised task levels with set-based activation."""
     # Everything that depends only on p is computed once: Jacobians, values, the rows of
-    # always-on tasks, and each band task's rows for whichever bound it may be held at.
-    fixed: list[list[Row]] = []  # per level: rows of the non-band tasks
-    band: list[tuple[int, DistanceTask, float, float, float, float]] = []  # level, task, ...
+    # always-on tasks, and each band task's rates at either bound.
+    n = len(levels)
+    fixed: list[list[RowT]] = []  # per level: rows of the non-band tasks
+    # band tasks by priority, (index, level, jx, jy, relative rate, lo rate, hi rate)
+    pending: list[tuple[int, int, float, float, float, float, float]] = []
+    names: list[str] = []  # of every task by priority
+    kept: list[bool] = []  # ... and whether it is in the solution (band tasks: when active)
     for li, level in enumerate(levels):
-        rows: list[Row] = []
+        rows: list[RowT] = []
         for task in level:
             if isinstance(task, DistanceTask):
-                jx, jy = task.jacobian(p)
-                band.append((li, task, task.value(p), jx, jy, task.relative_rate(p)))
+                pending.append((len(names), li, *task.band_terms(p)))
+                kept.append(False)
             else:
                 rows.extend(task.rows(p))
+                kept.append(True)
+            names.append(task.name)
         fixed.append(rows)
-    active: dict[int, Row] = {}  # index into band -> its row at the held bound
 
-    def compose_active() -> Vec:
-        if not active:
-            return compose(fixed)
-        per_level = [list(rows) for rows in fixed]
-        for bi in sorted(active):
-            per_level[band[bi][0]].append(active[bi])
-        return compose(per_level)
-
-    v = compose_active()
-    for _ in range(len(band)):
-        newly = False
-        for bi, (_, task, sigma, jx, jy, rel) in enumerate(band):  # highest priority first
-            if bi in active:
+    before: list[State] = [(0.0, 0.0, ())] * n
+    solved: list[Vec | None] = [None] * n
+    vx, vy = _compose_from(fixed, 0, before[0], before, solved) if any(fixed) else (0.0, 0.0)
+    held: list[list[tuple[int, RowT]]] = [[] for _ in range(n)]  # (task index, row at bound)
+    per_level: list[Sequence[RowT]] = list(fixed)  # fixed rows, then held ones by index
+    while pending:  # activate the first band task that needs its bound, re-solve, repeat
+        for k, (ti, li, jx, jy, rel, lo_rate, hi_rate) in enumerate(pending):
+            dsigma = jx * vx + jy * vy + rel  # what the motion without it would do
+            if dsigma < lo_rate:
+                rate = lo_rate - rel  # Lambda (lo - sigma) + sigma_d_dot
+            elif dsigma > hi_rate:
+                rate = hi_rate - rel
+            else:
                 continue
-            bound = task.needed_bound(sigma, jx * v[0] + jy * v[1] + rel)
-            if bound is not None:
-                active[bi] = Row(jx, jy, task.gain * (bound - sigma) - rel)
-                newly = True
-                break
-        if not newly:
+            del pending[k]
+            kept[ti] = True
+            held[li].append((ti, (jx, jy, rate)))
+            held[li].sort()
+            per_level[li] = fixed[li] + [r for _, r in held[li]]
+            solved[li] = None
+            vx, vy = _compose_from(per_level, li, before[li], before, solved)  # li and below
             break
-        v = compose_active()
-    names = {id(band[bi][1]) for bi in active}
-    out = tuple(t.name for level in levels for t in level
-                if not isinstance(t, DistanceTask) or id(t) in names)
-    return Solution(saturate(v, v_max), v, out)
+        else:
+            break  # nothing newly active: v is final
+    v = (vx, vy)
+    active = tuple(name for name, on in zip(names, kept, strict=True) if on)
+    return Solution(saturate(v, v_max), v, active)

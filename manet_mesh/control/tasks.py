@@ -9,18 +9,22 @@ only *active* (a constraint in eq. 8) when the motion chosen without it would ap
 faster than the CLIK rate allows, or not leave a violated bound fast enough (see
 DistanceTask.needed_bound and srtp.solve).  An active band task then drives sigma to that
 bound with the CLIK rate Lambda (bound - sigma), eq. (16)'s sigma_d.
+
+Tasks and rows are NamedTuples, not frozen dataclasses: as immutable, but built by one tuple
+allocation.  A node builds about ten of them every step, and a frozen dataclass sets each field
+through object.__setattr__, which made their construction alone a quarter of the step (about
+3.5 us against 1 us each on the development machine, under load).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 Vec = tuple[float, float]
 
 
-@dataclass(frozen=True, slots=True)
-class Row:
+class Row(NamedTuple):
     """One scalar constraint J v = rate at the current configuration."""
 
     jx: float  # dsigma/dx of the node's own position [1]
@@ -28,8 +32,7 @@ class Row:
     rate: float  # desired dsigma/dt: sigma_d_dot + Lambda * (sigma_d - sigma) [m/s]
 
 
-@dataclass(frozen=True, slots=True)
-class DistanceTask:
+class DistanceTask(NamedTuple):
     """sigma = ||p - q||: distance to a point q (a neighbour, or an obstacle's closest point).
 
     Used for obstacle avoidance (eq. 17, band [clearance, inf)), body avoidance ([d_min, inf))
@@ -65,11 +68,20 @@ class DistanceTask:
         that fast.  A task that the other tasks' motion already satisfies stays off (returns
         None), which leaves the node free to move away from an obstacle it is close to.
         """
-        if self.lo > 0.0 and dsigma < self.gain * (self.lo - sigma):
+        lo_rate, hi_rate = self.allowed_rates(sigma)
+        if dsigma < lo_rate:
             return self.lo
-        if self.hi < math.inf and dsigma > self.gain * (self.hi - sigma):
+        if dsigma > hi_rate:
             return self.hi
         return None
+
+    def allowed_rates(self, sigma: float) -> tuple[float, float]:
+        """needed_bound's barrier as an interval of dsigma [m/s]: (Lambda (lo - sigma),
+        Lambda (hi - sigma)), -inf / inf for a side with no bound.  Also the rate an active
+        task asks for, less relative_rate, at that bound (see `rows`)."""
+        lo_rate = self.gain * (self.lo - sigma) if self.lo > 0.0 else -math.inf
+        hi_rate = self.gain * (self.hi - sigma) if self.hi < math.inf else math.inf
+        return lo_rate, hi_rate
 
     def rows(self, p: Vec, target: float) -> tuple[Row, ...]:
         """J v = Lambda (sigma_d - sigma) + sigma_d_dot, with sigma_d_dot = J q_rate.
@@ -85,9 +97,22 @@ class DistanceTask:
         jx, jy = self.jacobian(p)
         return -(jx * self.q_rate[0] + jy * self.q_rate[1])
 
+    def band_terms(self, p: Vec) -> tuple[float, float, float, float, float]:
+        """(jx, jy, relative_rate, lo_rate, hi_rate) at p: all that srtp.solve needs of a band
+        task, from one distance computation (the methods above would take it four times).
 
-@dataclass(frozen=True, slots=True)
-class PositionTask:
+        The same floats as jacobian, relative_rate and allowed_rates(value(p)).
+        """
+        _, (qx, qy), lo, hi, gain, fallback, (vx, vy) = self
+        dx, dy = p[0] - qx, p[1] - qy
+        r = math.hypot(dx, dy)
+        jx, jy = fallback if r < 1e-9 else (dx / r, dy / r)
+        lo_rate = gain * (lo - r) if lo > 0.0 else -math.inf
+        hi_rate = gain * (hi - r) if hi < math.inf else math.inf
+        return jx, jy, -(jx * vx + jy * vy), lo_rate, hi_rate
+
+
+class PositionTask(NamedTuple):
     """sigma = p, sigma_d = goal: reach a goal or via-point.  J = I (always active)."""
 
     name: str
