@@ -32,8 +32,10 @@ reference and compares with exactly.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
+from itertools import compress
 from typing import NamedTuple
 
 from manet_mesh.control.tasks import DistanceTask, Task, Vec
@@ -47,12 +49,31 @@ Basis = tuple[Vec, ...]  # orthonormal directions constrained by the levels abov
 State = tuple[float, float, Basis]  # (vx, vy, basis) that the levels above a level left
 
 
+_EPS_SQ = SINGULAR_EPS**2
+_LAMBDA_SQ = DAMPING_MAX**2
+
+
 def damped_solve(rows: Sequence[RowT]) -> Vec:
     """v = J^# rate for the stacked rows of one level, damped only near singularity.
 
     Works on the 2x2 normal matrix J^T J in closed form: eigen-directions e_i with eigenvalue
-    s_i^2, v = sum_i e_i e_i^T J^T rate / (s_i^2 + lambda_i^2).
+    s_i^2, v = sum_i e_i e_i^T J^T rate / (s_i^2 + lambda_i^2).  Most levels hold one row or
+    two independent ones, which have shorter exact forms (same value, last bits apart).
     """
+    if len(rows) == 1:  # J^T J has s^2 = |J|^2 along J and 0 across: v = J rate / (s^2 + l^2)
+        ((jx, jy, rate),) = rows
+        s_sq = jx * jx + jy * jy
+        den = s_sq + (_LAMBDA_SQ * (1.0 - s_sq / _EPS_SQ) if s_sq < _EPS_SQ else 0.0)
+        if den <= 1e-300:
+            return 0.0, 0.0
+        k = rate / den
+        return k * jx, k * jy
+    if len(rows) == 2:  # J square: its inverse, unless a singular value may be < SINGULAR_EPS
+        (ax, ay, r1), (bx, by, r2) = rows
+        det = ax * by - ay * bx
+        # s_min = |det| / s_max >= |det| / ||J||_F, so this proves s_min > SINGULAR_EPS
+        if det * det > _EPS_SQ * (ax * ax + ay * ay + bx * bx + by * by):
+            return (by * r1 - ay * r2) / det, (ax * r2 - bx * r1) / det
     a = b = c = gx = gy = 0.0
     for jx, jy, rate in rows:
         a += jx * jx
@@ -90,14 +111,6 @@ def damped_solve(rows: Sequence[RowT]) -> Vec:
     return vx, vy
 
 
-def _project_out(basis: Basis, x: float, y: float) -> Vec:
-    for ux, uy in basis:
-        d = ux * x + uy * y
-        x -= d * ux
-        y -= d * uy
-    return x, y
-
-
 def _compose_from(levels: Sequence[Sequence[RowT]], start: int, state: State,
                   before: list[State] | None = None,
                   solved: list[Vec | None] | None = None) -> Vec:
@@ -126,17 +139,23 @@ def _compose_from(levels: Sequence[Sequence[RowT]], start: int, state: State,
             if own is None:
                 own = solved[li] = damped_solve(rows)
             lx, ly = own
-        if basis:
-            lx, ly = _project_out(basis, lx, ly)
+        for ux, uy in basis:  # N_1..k-1: remove what the levels above constrain
+            d = ux * lx + uy * ly
+            lx -= d * ux
+            ly -= d * uy
         vx += lx
         vy += ly
-        for jx, jy, _ in rows:
-            rx, ry = _project_out(basis, jx, jy) if basis else (jx, jy)
+        for jx, jy, _ in rows:  # extend the orthonormal basis (Gram-Schmidt)
+            rx, ry = jx, jy
+            for ux, uy in basis:
+                d = ux * rx + uy * ry
+                rx -= d * ux
+                ry -= d * uy
             norm = math.hypot(rx, ry)
             if norm > RANK_TOL * math.hypot(jx, jy):  # sin(angle to the span) > RANK_TOL
                 basis = (*basis, (rx / norm, ry / norm))
-            if len(basis) >= 2:
-                break
+                if len(basis) >= 2:
+                    break
     return vx, vy
 
 
@@ -168,15 +187,15 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     # always-on tasks, and each band task's rates at either bound.
     n = len(levels)
     fixed: list[list[RowT]] = []  # per level: rows of the non-band tasks
-    # band tasks by priority, (index, level, jx, jy, relative rate, lo rate, hi rate)
-    pending: list[tuple[int, int, float, float, float, float, float]] = []
+    # band tasks not active (yet), by priority: (task index, level, DistanceTask.band_terms)
+    pending: list[tuple[int, int, tuple[float, float, float, float, float]]] = []
     names: list[str] = []  # of every task by priority
-    kept: list[bool] = []  # ... and whether it is in the solution (band tasks: when active)
+    kept: list[bool] = []  # ... and whether it is in the solution (a band task: once active)
     for li, level in enumerate(levels):
         rows: list[RowT] = []
         for task in level:
             if isinstance(task, DistanceTask):
-                pending.append((len(names), li, *task.band_terms(p)))
+                pending.append((len(names), li, task.band_terms(p)))
                 kept.append(False)
             else:
                 rows.extend(task.rows(p))
@@ -187,10 +206,10 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     before: list[State] = [(0.0, 0.0, ())] * n
     solved: list[Vec | None] = [None] * n
     vx, vy = _compose_from(fixed, 0, before[0], before, solved) if any(fixed) else (0.0, 0.0)
-    held: list[list[tuple[int, RowT]]] = [[] for _ in range(n)]  # (task index, row at bound)
-    per_level: list[Sequence[RowT]] = list(fixed)  # fixed rows, then held ones by index
+    per_level: list[list[RowT]] = list(fixed)  # fixed rows, then the held ones by priority
+    held: list[list[int]] = [[] for _ in range(n)]  # task indices of the held rows
     while pending:  # activate the first band task that needs its bound, re-solve, repeat
-        for k, (ti, li, jx, jy, rel, lo_rate, hi_rate) in enumerate(pending):
+        for k, (ti, li, (jx, jy, rel, lo_rate, hi_rate)) in enumerate(pending):
             dsigma = jx * vx + jy * vy + rel  # what the motion without it would do
             if dsigma < lo_rate:
                 rate = lo_rate - rel  # Lambda (lo - sigma) + sigma_d_dot
@@ -200,14 +219,17 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
                 continue
             del pending[k]
             kept[ti] = True
-            held[li].append((ti, (jx, jy, rate)))
-            held[li].sort()
-            per_level[li] = fixed[li] + [r for _, r in held[li]]
+            order = held[li]
+            at = bisect.bisect(order, ti)
+            order.insert(at, ti)
+            if len(order) == 1:
+                per_level[li] = [*fixed[li], (jx, jy, rate)]
+            else:
+                per_level[li].insert(len(fixed[li]) + at, (jx, jy, rate))
             solved[li] = None
             vx, vy = _compose_from(per_level, li, before[li], before, solved)  # li and below
             break
         else:
             break  # nothing newly active: v is final
     v = (vx, vy)
-    active = tuple(name for name, on in zip(names, kept, strict=True) if on)
-    return Solution(saturate(v, v_max), v, active)
+    return Solution(saturate(v, v_max), v, tuple(compress(names, kept)))
