@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
 from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
@@ -70,19 +70,20 @@ def predicted(known: Mapping[int, Heard], now: float, horizon: float) -> Mapping
         return known
     out = dict(known)
     for j, h in known.items():
-        age = now - h.t  # [s]
-        if age > 0.0:
-            age = min(age, horizon)
+        if h.t < now:  # an age > 0 (no float is built for the usual age of 0)
+            age = min(now - h.t, horizon)  # [s]
             out[j] = Heard((h.pos[0] + h.vel[0] * age, h.pos[1] + h.vel[1] * age), h.vel, h.t,
                            h.held)
     return out
 
 
-class Heard(NamedTuple):
+@dataclass(slots=True)
+class Heard:
     """The latest pose heard from another node, and when.
 
-    A NamedTuple rather than a frozen dataclass, like the tasks (control/tasks.py): one is
-    built per message received and per neighbour dead-reckoned, every step.
+    A value: replaced, never changed.  Not a frozen dataclass, like the tasks (see
+    control/tasks.py): one is built per message received and per neighbour dead-reckoned,
+    and its fields are read some 75 times in an antenna's step.
     """
 
     pos: Vec  # [m]
@@ -207,7 +208,8 @@ def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float
 
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
     """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
-    return DistanceTask(name, h.pos, 0.0, hi, gain, _away_from(me, other), h.vel)
+    return DistanceTask(name, h.pos, 0.0, hi, gain, (1.0, 0.0) if me > other else (-1.0, 0.0),
+                        h.vel)  # _away_from(me, other)
 
 
 def antenna_levels(

@@ -191,23 +191,25 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     pending: list[tuple[int, int, tuple[float, float, float, float, float]]] = []
     names: list[str] = []  # of every task by priority
     kept: list[bool] = []  # ... and whether it is in the solution (a band task: once active)
+    always = False  # any non-band task at all
     for li, level in enumerate(levels):
         rows: list[RowT] = []
         for task in level:
+            names.append(task.name)
             if isinstance(task, DistanceTask):
-                pending.append((len(names), li, task.band_terms(p)))
+                pending.append((len(kept), li, task.band_terms(p)))
                 kept.append(False)
             else:
                 rows.extend(task.rows(p))
                 kept.append(True)
-            names.append(task.name)
+                always = True
         fixed.append(rows)
 
     before: list[State] = [(0.0, 0.0, ())] * n
     solved: list[Vec | None] = [None] * n
-    vx, vy = _compose_from(fixed, 0, before[0], before, solved) if any(fixed) else (0.0, 0.0)
+    vx, vy = _compose_from(fixed, 0, before[0], before, solved) if always else (0.0, 0.0)
     per_level: list[list[RowT]] = list(fixed)  # fixed rows, then the held ones by priority
-    held: list[list[int]] = [[] for _ in range(n)]  # task indices of the held rows
+    held: dict[int, list[int]] = {}  # level -> task indices of its held rows
     while pending:  # activate the first band task that needs its bound, re-solve, repeat
         for k, (ti, li, (jx, jy, rel, lo_rate, hi_rate)) in enumerate(pending):
             dsigma = jx * vx + jy * vy + rel  # what the motion without it would do
@@ -219,12 +221,13 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
                 continue
             del pending[k]
             kept[ti] = True
-            order = held[li]
-            at = bisect.bisect(order, ti)
-            order.insert(at, ti)
-            if len(order) == 1:
+            order = held.get(li)
+            if order is None:
+                held[li] = [ti]
                 per_level[li] = [*fixed[li], (jx, jy, rate)]
             else:
+                at = bisect.bisect(order, ti)
+                order.insert(at, ti)
                 per_level[li].insert(len(fixed[li]) + at, (jx, jy, rate))
             solved[li] = None
             vx, vy = _compose_from(per_level, li, before[li], before, solved)  # li and below

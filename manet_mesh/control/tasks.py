@@ -10,15 +10,18 @@ faster than the CLIK rate allows, or not leave a violated bound fast enough (see
 DistanceTask.needed_bound and srtp.solve).  An active band task then drives sigma to that
 bound with the CLIK rate Lambda (bound - sigma), eq. (16)'s sigma_d.
 
-Tasks and rows are NamedTuples, not frozen dataclasses: as immutable, but built by one tuple
-allocation.  A node builds about ten of them every step, and a frozen dataclass sets each field
-through object.__setattr__, which made their construction alone a quarter of the step (about
-3.5 us against 1 us each on the development machine, under load).
+Tasks are values, built afresh every step (about ten per node) and never changed: slots
+dataclasses, but not frozen, because a frozen dataclass's __init__ sets each field through
+object.__setattr__, which made building them alone about a quarter of the control step
+(3.5 us against 0.7 us per DistanceTask, measured under load); and not NamedTuples, whose
+field reads are several times slower than a slot's.  A Row is a NamedTuple: srtp.py unpacks
+rows as plain (jx, jy, rate) tuples.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 Vec = tuple[float, float]
@@ -32,7 +35,8 @@ class Row(NamedTuple):
     rate: float  # desired dsigma/dt: sigma_d_dot + Lambda * (sigma_d - sigma) [m/s]
 
 
-class DistanceTask(NamedTuple):
+@dataclass(slots=True)
+class DistanceTask:
     """sigma = ||p - q||: distance to a point q (a neighbour, or an obstacle's closest point).
 
     Used for obstacle avoidance (eq. 17, band [clearance, inf)), body avoidance ([d_min, inf))
@@ -103,16 +107,19 @@ class DistanceTask(NamedTuple):
 
         The same floats as jacobian, relative_rate and allowed_rates(value(p)).
         """
-        _, (qx, qy), lo, hi, gain, fallback, (vx, vy) = self
+        qx, qy = self.q
+        vx, vy = self.q_rate
+        lo, hi, gain = self.lo, self.hi, self.gain
         dx, dy = p[0] - qx, p[1] - qy
         r = math.hypot(dx, dy)
-        jx, jy = fallback if r < 1e-9 else (dx / r, dy / r)
+        jx, jy = self.fallback if r < 1e-9 else (dx / r, dy / r)
         lo_rate = gain * (lo - r) if lo > 0.0 else -math.inf
         hi_rate = gain * (hi - r) if hi < math.inf else math.inf
         return jx, jy, -(jx * vx + jy * vy), lo_rate, hi_rate
 
 
-class PositionTask(NamedTuple):
+@dataclass(slots=True)
+class PositionTask:
     """sigma = p, sigma_d = goal: reach a goal or via-point.  J = I (always active)."""
 
     name: str
