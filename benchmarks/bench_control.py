@@ -1,6 +1,6 @@
 """Control-step and simulation-loop speed (issue: step <= 20 us, two-walls loop < 1 s).
 
-    python -m benchmarks.bench_control [--repeat N]
+    python -m benchmarks.bench_control [--repeat N] [--json PATH]
 
 Per-node step = Node.control() of every node of a mid-mission two-walls state (task policy,
 SRTP, activation; no logging), timed one call at a time with perf_counter_ns.  Loop = simulate()
@@ -45,8 +45,8 @@ def node_step_us(samples: int = 20_000) -> dict[str, float]:
     out: dict[str, float] = {}
     for kind, xs in times.items():
         xs.sort()
-        out[f"{kind}_median_us"] = statistics.median(xs)
-        out[f"{kind}_p90_us"] = xs[int(0.9 * len(xs))]
+        out[f"{kind}_step_us_median"] = statistics.median(xs)
+        out[f"{kind}_step_us_p90"] = xs[int(0.9 * len(xs))]
     return out
 
 
@@ -67,8 +67,8 @@ def main() -> None:
     args = parser.parse_args()
     figures: dict[str, float | int | str] = {}
     for key, value in node_step_us().items():
-        print(f"node step {key:<20} {value:8.1f} us")
-        figures[f"node_step_{key}_us"] = value
+        print(f"node step {key:<24} {value:8.1f} us")
+        figures[key] = value
     for name in ("two-walls", "building"):
         sc = load_scenario(name)
         res = simulate(sc)
@@ -76,7 +76,7 @@ def main() -> None:
         sec = loop_seconds(name, args.repeat)
         print(f"sim loop  {name:<20} {sec:8.3f} s  ({len(res.t)} steps x {len(sc.nodes)} nodes,"
               f" {sec / node_steps * 1e6:.1f} us per node-step incl. radio and supervisor)")
-        figures[f"sim_{name}_s"] = sec
+        figures[f"sim_{name}_loop_s"] = sec
         figures[f"sim_{name}_per_node_step_us"] = sec / node_steps * 1e6
     write_json(args.json, figures)
 

@@ -147,3 +147,14 @@ def test_needed_bound_is_the_barrier_condition(sigma: float, dsigma: float) -> N
         assert got == LO
     else:
         assert got == HI
+
+
+@given(point, point, gain, st.sampled_from([0.0, 6.0]), st.sampled_from([math.inf, 16.0]),
+       st.tuples(coord, coord))
+def test_band_terms_are_the_methods_floats(p: tuple, q: tuple, k: float, lo: float, hi: float,
+                                          q_rate: tuple) -> None:
+    """srtp.solve reads a band task through band_terms: exactly what the methods give."""
+    task = DistanceTask("d", q, lo, hi, k, (0.6, -0.8), q_rate)
+    assert task.band_terms(p) == (*task.jacobian(p), task.relative_rate(p),
+                                  *task.allowed_rates(task.value(p)))
+    assert task.band_terms(q)[:2] == (0.6, -0.8)
