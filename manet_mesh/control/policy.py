@@ -151,7 +151,8 @@ def avoidance_tasks(
             tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
                                       gain, (1.0, 0.0)))  # _away_from(1, 0)
     stale_after = tuning.stale_after
-    for j, h in sorted(known.items()):
+    for j in sorted(known):  # (sorting the int keys alone is twice as fast as the items)
+        h = known[j]
         silent = now - h.t > stale_after
         if silent:
             if limits is None or j not in limits:
@@ -176,10 +177,14 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     lo = tuning.spread * d_min
     reach = lo + tuning.avoid_horizon  # [m]
     stale_after = tuning.stale_after
-    return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
-                         (1.0, 0.0) if me > j else (-1.0, 0.0), h.vel)  # _away_from(me, j)
-            for j, h in sorted(known.items())
-            if now - h.t <= stale_after and math.dist(p, h.pos) < reach]
+    tasks: list[Task] = []
+    for j in sorted(known):
+        h = known[j]
+        if now - h.t <= stale_after and math.dist(p, h.pos) < reach:
+            tasks.append(DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
+                                      (1.0, 0.0) if me > j else (-1.0, 0.0),  # _away_from
+                                      h.vel))
+    return tasks
 
 
 def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float,
