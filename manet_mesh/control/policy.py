@@ -151,6 +151,8 @@ def avoidance_tasks(
             tasks.append(DistanceTask(f"avoid-wall-{w}", (cx, cy), wall_clearance, math.inf,
                                       gain, (1.0, 0.0)))  # _away_from(1, 0)
     stale_after = tuning.stale_after
+    body_reach = body_clearance + horizon  # [m]: lo + horizon, for either lo
+    free_reach = body_reach if free_clearance is None else free_clearance + horizon
     for j in sorted(known):  # (sorting the int keys alone is twice as fast as the items)
         h = known[j]
         silent = now - h.t > stale_after
@@ -161,9 +163,8 @@ def avoidance_tasks(
             if not silent_nearby(p, h, now, limits[j]):
                 continue
         qx, qy = h.pos
-        dist = math.hypot(px - qx, py - qy)
-        lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
-        if dist < lo + horizon:
+        if math.hypot(px - qx, py - qy) < (body_reach if silent or h.held else free_reach):
+            lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
             tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
                                       (1.0, 0.0) if me > j else (-1.0, 0.0), h.vel))
     return tasks
