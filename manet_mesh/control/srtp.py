@@ -24,10 +24,12 @@ band tasks) re-solves.
 
 Speed.  A re-solve after a task of level L joins starts at level L: the levels above it have
 the same rows, so the velocity and basis they left are taken from the previous composition
-instead of being recomputed.  Rows are plain (jx, jy, rate) tuples (`Row` is one, named).
-Both only skip work: every float is computed by the same operations in the same order as in
-the straightforward form (recompose everything), which tests/test_srtp.py keeps as a
-reference and compares with exactly.
+instead of being recomputed, and each level's own inverse is kept while its rows are.  Rows
+are plain (jx, jy, rate) tuples (`Row` is one, named).  Both only skip work: every float is
+computed by the same operations in the same order as in the straightforward form (recompose
+everything), which tests/test_srtp_reference.py keeps and compares with exactly.  A level of
+one row, or of two well-conditioned rows, is inverted in closed form (damped_solve): the same
+value as the eigen form, rounded differently in the last bits.
 """
 
 from __future__ import annotations
