@@ -73,19 +73,23 @@ def predicted(known: Mapping[int, Heard], now: float, horizon: float) -> Mapping
     """
     if horizon <= 0.0:
         return known
-    out: dict[int, Heard] = {}
+    out = dict(known)
     for j, h in known.items():
-        age = min(now - h.t, horizon)  # [s]
-        if age > 0.0:
-            h = Heard((h.pos[0] + h.vel[0] * age, h.pos[1] + h.vel[1] * age), h.vel, h.t,
-                      h.held)
-        out[j] = h
+        if h.t < now:  # an age > 0 (no float is built for the usual age of 0)
+            age = min(now - h.t, horizon)  # [s]
+            out[j] = Heard((h.pos[0] + h.vel[0] * age, h.pos[1] + h.vel[1] * age), h.vel, h.t,
+                           h.held)
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Heard:
-    """The latest pose heard from another node, and when."""
+    """The latest pose heard from another node, and when.
+
+    A value: replaced, never changed.  Not a frozen dataclass, like the tasks (see
+    control/tasks.py): one is built per message received and per neighbour dead-reckoned,
+    and its fields are read some 75 times in an antenna's step.
+    """
 
     pos: Vec  # [m]
     vel: Vec  # commanded velocity the sender reported [m/s]
@@ -179,19 +183,25 @@ def avoidance_tasks(
     to bodies that did not report themselves held.
     """
     tasks: list[Task] = list(wall_tasks(p, walls, wall_clearance, gain, tuning))
-    for j, h in sorted(known.items()):
-        silent = now - h.t > tuning.stale_after
+    px, py = p
+    horizon = tuning.avoid_horizon
+    stale_after = tuning.stale_after
+    body_reach = body_clearance + horizon  # [m]: lo + horizon, for either lo
+    free_reach = body_reach if free_clearance is None else free_clearance + horizon
+    for j in sorted(known):  # (sorting the int keys alone is twice as fast as the items)
+        h = known[j]
+        silent = now - h.t > stale_after
         if silent:
             if limits is None or j not in limits:
                 continue
             h = _as_heard(h, now, tuning.predict_horizon)  # a stalled body stands still
             if not silent_nearby(p, h, now, limits[j]):
                 continue
-        dist = math.hypot(p[0] - h.pos[0], p[1] - h.pos[1])
-        lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
-        if dist < lo + tuning.avoid_horizon:
+        qx, qy = h.pos
+        if math.hypot(px - qx, py - qy) < (body_reach if silent or h.held else free_reach):
+            lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
             tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
-                                      _away_from(me, j), h.vel))
+                                      (1.0, 0.0) if me > j else (-1.0, 0.0), h.vel))
     return tasks
 
 
@@ -201,10 +211,16 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     if tuning.spread <= 1.0:
         return []
     lo = tuning.spread * d_min
-    return [DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
-            for j, h in sorted(known.items())
-            if now - h.t <= tuning.stale_after
-            and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
+    reach = lo + tuning.avoid_horizon  # [m]
+    stale_after = tuning.stale_after
+    tasks: list[Task] = []
+    for j in sorted(known):
+        h = known[j]
+        if now - h.t <= stale_after and math.dist(p, h.pos) < reach:
+            tasks.append(DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
+                                      (1.0, 0.0) if me > j else (-1.0, 0.0),  # _away_from
+                                      h.vel))
+    return tasks
 
 
 def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float,
@@ -283,7 +299,8 @@ def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
 
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
     """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
-    return DistanceTask(name, h.pos, 0.0, hi, gain, _away_from(me, other), h.vel)
+    return DistanceTask(name, h.pos, 0.0, hi, gain, (1.0, 0.0) if me > other else (-1.0, 0.0),
+                        h.vel)  # _away_from(me, other)
 
 
 def antenna_levels(

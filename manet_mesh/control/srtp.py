@@ -19,36 +19,73 @@ Activation.  A band task joins the active set, in priority order, when the veloc
 without it would move sigma toward a bound faster than its CLIK rate (predictive activation,
 counting the neighbour's last heard velocity too), so a bound is approached geometrically and
 never overshot in discrete time, and a node is never held against an obstacle it is already
-leaving.  The active set only grows within a step, so the loop ends after at most (number of
+leaving.  Then an active task that the motion without it keeps inside its band leaves the
+active set (set-based tasks are inequalities: held at its bound as an equality, it would also
+forbid moving deeper into the band), at most once per task and step, and comes back if the
+tasks activated after it would push it out; so the loop ends after at most 3 x (number of
 band tasks) re-solves.
+
+Speed.  A re-solve after a task of level L joins starts at level L: the levels above it have
+the same rows, so the velocity and basis they left are taken from the previous composition
+instead of being recomputed, and each level's own inverse is kept while its rows are.  Rows
+are plain (jx, jy, rate) tuples (`Row` is one, named).  Both only skip work: every float is
+computed by the same operations in the same order as in the straightforward form (recompose
+everything), which tests/test_srtp_reference.py keeps and compares with exactly.  A level of
+one row, or of two well-conditioned rows, is inverted in closed form (damped_solve): the same
+value as the eigen form, rounded differently in the last bits.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from itertools import compress
+from typing import NamedTuple
 
-from manet_mesh.control.tasks import DistanceTask, Row, Task, Vec
+from manet_mesh.control.tasks import ACTIVATION_TOL, DistanceTask, Task, Vec
 
 SINGULAR_EPS = 0.1  # singular value below which a level's inverse is damped [1]
 DAMPING_MAX = 0.1  # damping at a fully singular level, lambda_max [1]
 RANK_TOL = 0.05  # sin(angle) under which a row adds no new constrained direction [1]
 
+RowT = tuple[float, float, float]  # (jx, jy, rate): a Row, or the same unnamed
+Basis = tuple[Vec, ...]  # orthonormal directions constrained by the levels above, at most 2
+State = tuple[float, float, Basis]  # (vx, vy, basis) that the levels above a level left
 
-def damped_solve(rows: Sequence[Row]) -> Vec:
+
+_EPS_SQ = SINGULAR_EPS**2
+_LAMBDA_SQ = DAMPING_MAX**2
+
+
+def damped_solve(rows: Sequence[RowT]) -> Vec:
     """v = J^# rate for the stacked rows of one level, damped only near singularity.
 
     Works on the 2x2 normal matrix J^T J in closed form: eigen-directions e_i with eigenvalue
-    s_i^2, v = sum_i e_i e_i^T J^T rate / (s_i^2 + lambda_i^2).
+    s_i^2, v = sum_i e_i e_i^T J^T rate / (s_i^2 + lambda_i^2).  Most levels hold one row or
+    two independent ones, which have shorter exact forms (same value, last bits apart).
     """
+    if len(rows) == 1:  # J^T J has s^2 = |J|^2 along J and 0 across: v = J rate / (s^2 + l^2)
+        ((jx, jy, rate),) = rows
+        s_sq = jx * jx + jy * jy
+        den = s_sq + (_LAMBDA_SQ * (1.0 - s_sq / _EPS_SQ) if s_sq < _EPS_SQ else 0.0)
+        if den <= 1e-300:
+            return 0.0, 0.0
+        k = rate / den
+        return k * jx, k * jy
+    if len(rows) == 2:  # J square: its inverse, unless a singular value may be < SINGULAR_EPS
+        (ax, ay, r1), (bx, by, r2) = rows
+        det = ax * by - ay * bx
+        # s_min = |det| / s_max >= |det| / ||J||_F, so this proves s_min > SINGULAR_EPS
+        if det * det > _EPS_SQ * (ax * ax + ay * ay + bx * bx + by * by):
+            return (by * r1 - ay * r2) / det, (ax * r2 - bx * r1) / det
     a = b = c = gx = gy = 0.0
-    for r in rows:
-        a += r.jx * r.jx
-        b += r.jx * r.jy
-        c += r.jy * r.jy
-        gx += r.jx * r.rate
-        gy += r.jy * r.rate
+    for jx, jy, rate in rows:
+        a += jx * jx
+        b += jx * jy
+        c += jy * jy
+        gx += jx * rate
+        gy += jy * rate
     half_tr = 0.5 * (a + c)
     disc = math.hypot(0.5 * (a - c), b)
     l1, l2 = half_tr + disc, max(half_tr - disc, 0.0)
@@ -60,48 +97,76 @@ def damped_solve(rows: Sequence[Row]) -> Vec:
         ex, ey = ex / norm, ey / norm
     else:  # isotropic (or zero) normal matrix: any orthonormal basis
         ex, ey = 1.0, 0.0
+    # v = sum over the two eigen-directions (ex, ey) and (-ey, ex), written out twice: the
+    # damping lambda^2 (1 - s^2 / eps^2) applies below SINGULAR_EPS only
     vx = vy = 0.0
-    for lam_sq, ux, uy in ((l1, ex, ey), (l2, -ey, ex)):
-        s = math.sqrt(lam_sq)
-        damp = DAMPING_MAX**2 * (1.0 - (s / SINGULAR_EPS) ** 2) if s < SINGULAR_EPS else 0.0
-        den = lam_sq + damp
-        if den <= 1e-300:
-            continue
+    s = math.sqrt(l1)
+    den = l1 + (DAMPING_MAX**2 * (1.0 - (s / SINGULAR_EPS) ** 2) if s < SINGULAR_EPS else 0.0)
+    if den > 1e-300:
+        k = (ex * gx + ey * gy) / den
+        vx += k * ex
+        vy += k * ey
+    ux, uy = -ey, ex
+    s = math.sqrt(l2)
+    den = l2 + (DAMPING_MAX**2 * (1.0 - (s / SINGULAR_EPS) ** 2) if s < SINGULAR_EPS else 0.0)
+    if den > 1e-300:
         k = (ux * gx + uy * gy) / den
         vx += k * ux
         vy += k * uy
     return vx, vy
 
 
-def _project_out(basis: Sequence[Vec], x: float, y: float) -> Vec:
-    for ux, uy in basis:
-        d = ux * x + uy * y
-        x -= d * ux
-        y -= d * uy
-    return x, y
+def _compose_from(levels: Sequence[Sequence[RowT]], start: int, state: State,
+                  before: list[State] | None = None,
+                  solved: list[Vec | None] | None = None) -> Vec:
+    """compose() of levels[start:], resumed from the state the levels above `start` left.
 
-
-def compose(levels: Sequence[Sequence[Row]]) -> Vec:
-    """SRTP composition of prioritised levels (highest first), see the module docstring."""
-    basis: list[Vec] = []  # orthonormal rows of all levels above [1]
-    vx = vy = 0.0
-    for rows in levels:
+    `before[l]`, when given, is set to the state before each level l >= start: what a later
+    re-solve that changes only level l and below resumes from.  `solved[l]` caches level l's
+    own damped_solve, which does not depend on the levels above (None: not solved yet).
+    """
+    vx, vy, basis = state
+    n = len(levels)
+    for li in range(start, n):
+        if before is not None:
+            before[li] = (vx, vy, basis)
+        rows = levels[li]
         if not rows:
             continue
-        if len(basis) >= 2:
-            break  # the plane is fully constrained: lower levels cannot act
-        lx, ly = damped_solve(rows)
-        lx, ly = _project_out(basis, lx, ly)
+        if len(basis) >= 2:  # the plane is fully constrained: lower levels cannot act
+            if before is not None:
+                before[li + 1:] = [(vx, vy, basis)] * (n - li - 1)
+            break
+        if solved is None:
+            lx, ly = damped_solve(rows)
+        else:
+            own = solved[li]
+            if own is None:
+                own = solved[li] = damped_solve(rows)
+            lx, ly = own
+        for ux, uy in basis:  # N_1..k-1: remove what the levels above constrain
+            d = ux * lx + uy * ly
+            lx -= d * ux
+            ly -= d * uy
         vx += lx
         vy += ly
-        for r in rows:
-            rx, ry = _project_out(basis, r.jx, r.jy)
-            n = math.hypot(rx, ry)
-            if n > RANK_TOL * math.hypot(r.jx, r.jy):  # sin(angle to the span) > RANK_TOL
-                basis.append((rx / n, ry / n))
-            if len(basis) >= 2:
-                break
+        for jx, jy, _ in rows:  # extend the orthonormal basis (Gram-Schmidt)
+            rx, ry = jx, jy
+            for ux, uy in basis:
+                d = ux * rx + uy * ry
+                rx -= d * ux
+                ry -= d * uy
+            norm = math.hypot(rx, ry)
+            if norm > RANK_TOL * math.hypot(jx, jy):  # sin(angle to the span) > RANK_TOL
+                basis = (*basis, (rx / norm, ry / norm))
+                if len(basis) >= 2:
+                    break
     return vx, vy
+
+
+def compose(levels: Sequence[Sequence[RowT]]) -> Vec:
+    """SRTP composition of prioritised levels (highest first), see the module docstring."""
+    return _compose_from(levels, 0, (0.0, 0.0, ()))
 
 
 def saturate(v: Vec, v_max: float) -> Vec:
@@ -113,8 +178,7 @@ def saturate(v: Vec, v_max: float) -> Vec:
     return v[0] * k, v[1] * k
 
 
-@dataclass(frozen=True, slots=True)
-class Solution:
+class Solution(NamedTuple):
     """A node's commanded velocity for one step and why."""
 
     v: Vec  # saturated command [m/s]
@@ -125,70 +189,100 @@ class Solution:
 def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     """CLIK step (eq. 4) over prioritised task levels with set-based activation."""
     # Everything that depends only on p is computed once: Jacobians, values, the rows of
-    # always-on tasks, and each band task's rows for whichever bound it may be held at.
-    fixed: list[list[Row]] = []  # per level: rows of the non-band tasks
-    band: list[tuple[int, DistanceTask, float, float, float, float]] = []  # level, task, ...
+    # always-on tasks, and each band task's rates at either bound.
+    n = len(levels)
+    fixed: list[list[RowT]] = []  # per level: rows of the non-band tasks
+    # band tasks not active (yet), by priority: (task index, level, DistanceTask.band_terms)
+    pending: list[tuple[int, int, tuple[float, float, float, float, float]]] = []
+    names: list[str] = []  # of every task by priority
+    kept: list[bool] = []  # ... and whether it is in the solution (a band task: once active)
+    always = False  # any non-band task at all
     for li, level in enumerate(levels):
-        rows: list[Row] = []
+        rows: list[RowT] = []
         for task in level:
+            names.append(task.name)
             if isinstance(task, DistanceTask):
-                jx, jy = task.jacobian(p)
-                band.append((li, task, task.value(p), jx, jy, task.relative_rate(p)))
+                pending.append((len(kept), li, task.band_terms(p)))
+                kept.append(False)
             else:
                 rows.extend(task.rows(p))
+                kept.append(True)
+                always = True
         fixed.append(rows)
-    active: dict[int, Row] = {}  # index into band -> its row at the held bound
 
-    def compose_with(chosen: dict[int, Row]) -> Vec:
-        if not chosen:
-            return compose(fixed)
-        per_level = [list(rows) for rows in fixed]
-        for bi in sorted(chosen):
-            per_level[band[bi][0]].append(chosen[bi])
-        return compose(per_level)
+    before: list[State] = [(0.0, 0.0, ())] * n
+    solved: list[Vec | None] = [None] * n
+    vx, vy = _compose_from(fixed, 0, before[0], before, solved) if always else (0.0, 0.0)
+    per_level: list[list[RowT]] = list(fixed)  # fixed rows, then the held ones by priority
+    held: dict[int, list[int]] = {}  # level -> task indices of its held rows
+    terms: dict[int, tuple[int, tuple[float, float, float, float, float]]] = {
+        ti: (li, bt) for ti, li, bt in pending}
 
-    def needed(bi: int, v: Vec) -> float | None:
-        _, task, sigma, jx, jy, rel = band[bi]
-        return task.needed_bound(sigma, jx * v[0] + jy * v[1] + rel)
-
-    def grow(v: Vec, keep_off: set[int]) -> Vec:
-        for _ in range(len(band)):
-            for bi in range(len(band)):  # highest priority first
-                if bi in active or bi in keep_off:
+    def grow(skip: set[int]) -> None:
+        """Activate the first band task that needs its bound, re-solve, repeat."""
+        nonlocal vx, vy
+        while pending:
+            for k, (ti, li, (jx, jy, rel, lo_rate, hi_rate)) in enumerate(pending):
+                if ti in skip:
                     continue
-                bound = needed(bi, v)
-                if bound is not None:
-                    _, task, sigma, jx, jy, rel = band[bi]
-                    active[bi] = Row(jx, jy, task.gain * (bound - sigma) - rel)
-                    break
+                dsigma = jx * vx + jy * vy + rel  # what the motion without it would do
+                if dsigma < lo_rate - ACTIVATION_TOL:
+                    rate = lo_rate - rel  # Lambda (lo - sigma) + sigma_d_dot
+                elif dsigma > hi_rate + ACTIVATION_TOL:
+                    rate = hi_rate - rel
+                else:
+                    continue
+                del pending[k]
+                kept[ti] = True
+                order = held.get(li)
+                if order is None:
+                    held[li] = [ti]
+                    per_level[li] = [*fixed[li], (jx, jy, rate)]
+                else:
+                    at = bisect.bisect(order, ti)
+                    order.insert(at, ti)
+                    per_level[li].insert(len(fixed[li]) + at, (jx, jy, rate))
+                solved[li] = None
+                vx, vy = _compose_from(per_level, li, before[li], before, solved)
+                break
             else:
-                return v
-            v = compose_with(active)
-        return v
+                return  # nothing newly active
 
-    v = grow(compose_with(active), set())
+    def release() -> bool:
+        """Let go of the first held task that the motion without it keeps in its band."""
+        nonlocal vx, vy
+        for ti in sorted(t for order in held.values() for t in order):
+            if ti in released:
+                continue
+            li, (jx, jy, rel, lo_rate, hi_rate) = terms[ti]
+            at = len(fixed[li]) + held[li].index(ti)
+            rows = per_level[li][:at] + per_level[li][at + 1:]
+            trial = [*per_level[:li], rows, *per_level[li + 1:]]
+            wx, wy = _compose_from(trial, li, before[li])
+            dsigma = jx * wx + jy * wy + rel
+            if lo_rate - ACTIVATION_TOL <= dsigma <= hi_rate + ACTIVATION_TOL:
+                held[li].remove(ti)
+                if not held[li]:
+                    del held[li]
+                per_level[li] = rows
+                kept[ti] = False
+                bisect.insort(pending, (ti, li, terms[ti][1]))
+                released.add(ti)
+                solved[li] = None
+                vx, vy = _compose_from(per_level, li, before[li], before, solved)
+                return True
+        return False
+
     # An active band task holds sigma *at* its bound (an equality row), which also forbids
     # moving deeper into the band.  When the motion without it keeps the band anyway (a
     # lower task pulls the node away from the bound), it leaves the active set: set-based
     # tasks are inequalities (Moe et al. 2016).  Each task leaves at most once per step, and
     # one that the tasks activated after it would push out of its band comes back (last grow).
     released: set[int] = set()
-    for _ in range(len(band)):
-        for bi in sorted(active):
-            if bi in released:
-                continue
-            trial = {k: r for k, r in active.items() if k != bi}
-            v_without = compose_with(trial)
-            if needed(bi, v_without) is None:
-                del active[bi]
-                released.add(bi)
-                v = grow(v_without, released)
-                break
-        else:
-            break
+    grow(released)
+    while held and release():
+        grow(released)
     if released:
-        v = grow(v, set())
-    names = {id(band[bi][1]) for bi in active}
-    out = tuple(t.name for level in levels for t in level
-                if not isinstance(t, DistanceTask) or id(t) in names)
-    return Solution(saturate(v, v_max), v, out)
+        grow(set())
+    v = (vx, vy)
+    return Solution(saturate(v, v_max), v, tuple(compress(names, kept)))

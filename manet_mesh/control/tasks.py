@@ -9,20 +9,27 @@ only *active* (a constraint in eq. 8) when the motion chosen without it would ap
 faster than the CLIK rate allows, or not leave a violated bound fast enough (see
 DistanceTask.needed_bound and srtp.solve).  An active band task then drives sigma to that
 bound with the CLIK rate Lambda (bound - sigma), eq. (16)'s sigma_d.
+
+Tasks are values, built afresh every step (about ten per node) and never changed: slots
+dataclasses, but not frozen, because a frozen dataclass's __init__ sets each field through
+object.__setattr__, which made building them alone about a quarter of the control step
+(3.5 us against 0.7 us per DistanceTask, measured under load); and not NamedTuples, whose
+field reads are several times slower than a slot's.  A Row is a NamedTuple: srtp.py unpacks
+rows as plain (jx, jy, rate) tuples.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 Vec = tuple[float, float]
 
 ACTIVATION_TOL = 1e-9  # a band task ignores shortfalls of its rate below this [m/s]
 
 
-@dataclass(frozen=True, slots=True)
-class Row:
+class Row(NamedTuple):
     """One scalar constraint J v = rate at the current configuration."""
 
     jx: float  # dsigma/dx of the node's own position [1]
@@ -30,7 +37,7 @@ class Row:
     rate: float  # desired dsigma/dt: sigma_d_dot + Lambda * (sigma_d - sigma) [m/s]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class DistanceTask:
     """sigma = ||p - q||: distance to a point q (a neighbour, or an obstacle's closest point).
 
@@ -70,11 +77,20 @@ class DistanceTask:
         its bound (sigma = lo - 1e-15) would otherwise be held there by a zero-rate row, which
         also forbids leaving the bound, and lock against a wall it is pulled away from.
         """
-        if self.lo > 0.0 and dsigma < self.gain * (self.lo - sigma) - ACTIVATION_TOL:
+        lo_rate, hi_rate = self.allowed_rates(sigma)
+        if dsigma < lo_rate - ACTIVATION_TOL:
             return self.lo
-        if self.hi < math.inf and dsigma > self.gain * (self.hi - sigma) + ACTIVATION_TOL:
+        if dsigma > hi_rate + ACTIVATION_TOL:
             return self.hi
         return None
+
+    def allowed_rates(self, sigma: float) -> tuple[float, float]:
+        """needed_bound's barrier as an interval of dsigma [m/s]: (Lambda (lo - sigma),
+        Lambda (hi - sigma)), -inf / inf for a side with no bound.  Also the rate an active
+        task asks for, less relative_rate, at that bound (see `rows`)."""
+        lo_rate = self.gain * (self.lo - sigma) if self.lo > 0.0 else -math.inf
+        hi_rate = self.gain * (self.hi - sigma) if self.hi < math.inf else math.inf
+        return lo_rate, hi_rate
 
     def rows(self, p: Vec, target: float) -> tuple[Row, ...]:
         """J v = Lambda (sigma_d - sigma) + sigma_d_dot, with sigma_d_dot = J q_rate.
@@ -90,8 +106,24 @@ class DistanceTask:
         jx, jy = self.jacobian(p)
         return -(jx * self.q_rate[0] + jy * self.q_rate[1])
 
+    def band_terms(self, p: Vec) -> tuple[float, float, float, float, float]:
+        """(jx, jy, relative_rate, lo_rate, hi_rate) at p: all that srtp.solve needs of a band
+        task, from one distance computation (the methods above would take it four times).
 
-@dataclass(frozen=True, slots=True)
+        The same floats as jacobian, relative_rate and allowed_rates(value(p)).
+        """
+        qx, qy = self.q
+        vx, vy = self.q_rate
+        lo, hi, gain = self.lo, self.hi, self.gain
+        dx, dy = p[0] - qx, p[1] - qy
+        r = math.hypot(dx, dy)
+        jx, jy = self.fallback if r < 1e-9 else (dx / r, dy / r)
+        lo_rate = gain * (lo - r) if lo > 0.0 else -math.inf
+        hi_rate = gain * (hi - r) if hi < math.inf else math.inf
+        return jx, jy, -(jx * vx + jy * vy), lo_rate, hi_rate
+
+
+@dataclass(slots=True)
 class PositionTask:
     """sigma = p, sigma_d = goal: reach a goal or via-point.  J = I (always active)."""
 
