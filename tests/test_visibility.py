@@ -158,3 +158,20 @@ def test_an_antenna_gives_way_to_the_agents_antenna_in_a_door() -> None:
     known = {**others, 6: Heard(spare, (0.0, 0.0), 0.0)}
     lv = antenna_levels(1, hook, 0.0, known, order, 1, agent, lim, (), 0.5, Tuning())
     assert not any(t.name.startswith("give-way") for level in lv for t in level)
+
+
+def test_a_corner_wall_is_implied_by_its_nearer_neighbour_even_at_a_rounded_end() -> None:
+    """zig-zag seed 518: beside the corridor's entrance corner the hall wall's closest point
+    is the corner, on the corridor wall: one task (the nearer wall), not two near-parallel
+    rows that fix the plane.  Fractional coordinates, where a + 1.0 (b - a) != b."""
+    from manet_mesh.control.policy import wall_tasks
+
+    corner = (12.1, 20.3)
+    hall = (20.7, 20.3, *corner)  # ends at the corner (its b end)
+    side = (*corner, 12.1, 116.3)  # the corridor wall, starting at the corner
+    p = (8.1, 21.6)
+    tasks = wall_tasks(p, (hall, side), 4.0, 0.5, Tuning())
+    assert [t.name for t in tasks] == ["avoid-wall-1"]
+    inside = wall_tasks((12.0, 25.0), ((8.0, 20.0, 8.0, 40.0), (8.0, 20.0, 30.0, 20.0)),
+                        6.0, 0.5, Tuning())  # an inside corner: both walls keep a task
+    assert len(inside) == 2

@@ -152,7 +152,9 @@ def wall_tasks(p: Vec, walls: Sequence[Segment], clearance: float, gain: float,
     tasks = []
     for w, cx, cy, dist in near:
         ax, ay, bx, by = walls[w]
-        at_end = (cx, cy) == (ax, ay) or (cx, cy) == (bx, by)
+        # (a + 1.0 (b - a) need not be b in floating point: ends are compared by distance)
+        at_end = (math.hypot(cx - ax, cy - ay) <= JOINT_TOL
+                  or math.hypot(cx - bx, cy - by) <= JOINT_TOL)
         if at_end and any(
                 (d2 < dist or (d2 == dist and w2 < w))
                 and closest_point_on_segment(cx, cy, walls[w2])[2] <= JOINT_TOL
