@@ -49,7 +49,6 @@ class Tuning:
     detour: bool = True  # slide along a wall that blocks the way to the pulling neighbour
     spread: float = 1.8  # lowest priority: keep this many d_min from other bodies [1]
     give_way: float = 1.5  # keep this many d_min from bodies ahead on the chain (<= 1: off) [1]
-    straighten: bool = False  # chain members drift to their links' midpoint (measured: worse)
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
     predict_horizon: float = 0.5  # dead-reckon a neighbour's pose by at most this age [s]
 
@@ -58,7 +57,6 @@ class Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
         return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper",
                    spares_advance=False, detour=False, spread=1.0, give_way=0.0,
-                   straighten=False,
                    chain_margin=False, predict_horizon=0.0)
 
 
@@ -127,7 +125,6 @@ def _as_heard(h: Heard, now: float, horizon: float) -> Heard:
                  h.held)
 
 
-STRAIGHTEN_GAIN = 0.5  # the midpoint drift's gain, x the scenario's [1]
 JOINT_TOL = 1e-6  # a wall's end this close to another wall is a joint of the two [m]
 
 
@@ -377,12 +374,7 @@ def antenna_levels(
     detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
     if not detour and math.dist(p, known[outward].pos) > reach:
         detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
-    even: list[Task] = []
-    if tuning.straighten and prev in known:
-        a, b = known[prev].pos, known[outward].pos
-        even = [PositionTask("straighten", (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])),
-                             STRAIGHTEN_GAIN * gain)]
-    return [avoid, keep_prev, way, detour or pull, even, spread]
+    return [avoid, keep_prev, way, detour or pull, spread]
 
 
 def robot_levels(
