@@ -105,9 +105,14 @@ def test_a_killed_antenna_restarts_and_is_elected_into_the_chain_again(tmp_path:
     run = read_run(tmp_path)
     kinds = [(e["kind"], e["node"]) for e in run.events]
     assert ("node_restarted", "antenna-4") in kinds and ("node_rejoined", "antenna-4") in kinds
-    before = [c for c in run.chains if 31.0 < c["t"] < 45.0]
+    # the chains in force from 7 s after the kill to the restart: the one committed last
+    # before (usually within a second of the kill; a round that times out in its probe takes
+    # 5 s more) and any committed after it
+    before = [c for c in run.chains if c["t"] <= 37.0][-1:] + [
+        c for c in run.chains if 37.0 < c["t"] < 45.0]
     after = [c for c in run.chains if c["t"] > 45.0]
-    assert before and all("antenna-4" not in c["order"] for c in before)
+    assert before and before[0]["t"] > 30.0, [(c["t"], c["order"]) for c in before]
+    assert all("antenna-4" not in c["order"] for c in before)
     assert any("antenna-4" in c["order"] for c in after), [(c["t"], c["order"]) for c in after]
     # the restarted process was heard: nobody dropped its poses as stale
     stale = [e for e in run.events if e["kind"] == "malformed_message"
