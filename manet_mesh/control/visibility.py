@@ -18,6 +18,9 @@ far from the walls meeting there.  Shortest ways run over the graph of detour po
 each other (no wall crossed), built once per wall set; each query only adds the node and its
 target (O(corners x walls) tests), and only nodes pressed against a wall ask.
 
+Bodies have no corners: `round_body` gives a point beside a body that the way runs straight
+into (its avoidance would hold the node on its rim otherwise).
+
 Invariant: the first waypoint returned is visible from the node's position (no wall crossed
 by the straight way to it), or None is returned.
 """
