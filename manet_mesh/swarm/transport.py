@@ -30,6 +30,13 @@ def zenoh_config(listen: str = "tcp/127.0.0.1:0", connect: list[str] | None = No
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([listen]))
     conf.insert_json5("connect/endpoints", json.dumps(connect or []))
+    # Every node connects to the base's endpoint (the hub).  When the base is killed and
+    # restarted, the others reconnect to it on Zenoh's retry schedule, by default up to
+    # 4 s wall apart (16 s of sim time at 4x): a restarted base then saw one antenna alive
+    # 25 s of sim time after its restart and its rounds timed out.  On loopback a retry
+    # every 0.25-0.5 s wall costs nothing.
+    conf.insert_json5("connect/retry", json.dumps(
+        {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}))
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
     return conf
 
