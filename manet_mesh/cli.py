@@ -17,6 +17,7 @@ from manet_mesh.initial import InitialisationError
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 from manet_mesh.study.cli import add_parser as add_study_parser
 from manet_mesh.swarm.options import OptionError, add_flags
+from manet_mesh.swarm.router import add_parser as add_router_parser
 
 # Exit codes of sim, launch, check and sweep (README "Exit codes").
 EXIT_OK = 0  # every guarantee held
@@ -304,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_sweep)
     add_study_parser(sub)
     add_scenario_parser(sub)
+    add_router_parser(sub)
     p = sub.add_parser("diff", help="compare the node logs of two runs record by record "
                                     "(identical for identical inputs on a deterministic clock)")
     p.add_argument("a", help="run directory")

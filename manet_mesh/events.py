@@ -51,6 +51,7 @@ class EventKind(enum.StrEnum):
     FAULT_ENDED = "fault_ended"
     FAULT_NOT_INJECTED = "fault_not_injected"
     NODE_LOST = "node_lost"
+    ROUTER_LOST = "router_lost"
     NODE_RESTARTED = "node_restarted"
     NODE_REJOINED = "node_rejoined"
     LOG_TRUNCATED = "log_truncated"
@@ -132,6 +133,9 @@ SPECS: Final[Mapping[EventKind, KindSpec]] = MappingProxyType({
                                 "process fault) was due", fault="str", signal="str?"),
     K.NODE_LOST: _spec("the launcher saw the node's process end with `exit_status` (negative: "
                        "killed by that signal)", exit_status="int"),
+    K.ROUTER_LOST: _spec("the launcher saw the swarm's Zenoh router (`--topology router`) end "
+                         "with `exit_status` before the run did: the nodes lost each other",
+                         exit_status="int"),
     K.NODE_RESTARTED: _spec("the launcher started the node again (`fault`, its `restart`-th "
                             "start) as process `pid`", fault="str", restart="int", pid="int"),
     K.NODE_REJOINED: _spec("a restarted node (its `restart`-th start) joined the running swarm "

@@ -6,6 +6,10 @@ The Zenoh transport (transport.py) and the in-memory one for tests (memory.py) b
 Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
   msg/<name>                 wire messages (msgpack, manet_mesh.wire) sent by node <name>
   elect/<name>               chain-election messages (manet_mesh.election.codec)
+  cell/<i>/<j>/pose/<name>   neighbour-only traffic (cells.py): a pose sent from cell (i, j)
+  cell/<i>/<j>/elect/<name>  ... and a broadcast election message
+  to/<dst>/elect/<name>      ... a unicast election message, under its addressee
+  all/pose/<name>            ... a pose every node hears (the agent's)
   alive/<name>/<incarnation> liveliness token of a running node process
   vt/grant                   virtual time: the coordinator's grants (manet_mesh.swarm.grants)
   vt/done/<name>             virtual time: node <name>'s reports to the coordinator
@@ -56,6 +60,15 @@ class Keys:
     def alive(self, name: str, incarnation: str) -> str:
         return f"{self.prefix}/alive/{name}/{incarnation}"
 
+    def cell(self, cell: tuple[int, int], channel: str, name: str) -> str:
+        return f"{self.prefix}/cell/{cell[0]}/{cell[1]}/{channel}/{name}"
+
+    def to(self, dst: str, name: str) -> str:
+        return f"{self.prefix}/to/{dst}/elect/{name}"
+
+    def everyone(self, channel: str, name: str) -> str:
+        return f"{self.prefix}/all/{channel}/{name}"
+
     def grant(self) -> str:
         return f"{self.prefix}/vt/grant"
 
@@ -77,7 +90,33 @@ class Keys:
         for head in (f"{self.prefix}/msg/", f"{self.prefix}/elect/"):
             if key.startswith(head):
                 return key[len(head):]
+        rest = key[len(self.prefix) + 1:] if key.startswith(self.prefix + "/") else ""
+        parts = rest.split("/")
+        shapes = {"cell": (5, ("pose", "elect")), "to": (4, ("elect",)), "all": (3, ("pose",))}
+        shape = shapes.get(parts[0])
+        if shape is not None and len(parts) == shape[0] and parts[-2] in shape[1]:
+            return parts[-1]
         return None
+
+    def path_of(self, key: str) -> str:
+        """Which of a node's subscriptions carries `key`: "msg", "elect", "cell/pose",
+        "cell/elect", "to" or "all/pose".  Zenoh keeps each subscriber's samples in order but
+        not the samples of two subscribers of one session (measured: 20,000 puts alternating
+        between two keys arrive with ~1,000 inversions through two subscribers, none through
+        one wildcard subscriber, peer mesh and router alike), so each path gets its own
+        sequence filter; a sender's messages on one path arrive in the order sent."""
+        parts = key[len(self.prefix) + 1:].split("/")
+        head = parts[0]
+        if head == "cell" and len(parts) == 5:
+            return f"cell/{parts[3]}"
+        if head == "all" and len(parts) == 3:
+            return f"all/{parts[1]}"
+        return head
+
+    def channel_of(self, key: str) -> str:
+        """"elect" for an election key, "msg" for every other (a pose under a cell too)."""
+        rest = key[len(self.prefix) + 1:]
+        return "elect" if rest.startswith("elect/") or "/elect/" in rest else "msg"
 
     def member_of(self, key: str) -> tuple[str, str] | None:
         """(name, incarnation) from a liveliness key of this run."""
@@ -86,6 +125,37 @@ class Keys:
             return None
         parts = key[len(head):].split("/")
         return (parts[0], parts[1]) if len(parts) == 2 else None
+
+
+def subscriptions(keys: Keys, name: str, *, scoped: bool, every_pose: bool) -> list[str]:
+    """The key expressions a node's transport listens to whatever its cell (cells.py): the
+    old per-sender keys (lockstep, virtual time, outside clients), the agent's poses, the
+    base's every pose, its own unicast election messages; an observer (every_pose, not
+    scoped) everything."""
+    p = keys.prefix
+    subs = [f"{p}/msg/*", f"{p}/elect/*"]
+    if scoped or every_pose:
+        subs.append(f"{p}/all/*/*")
+    if every_pose:
+        subs.append(f"{p}/cell/*/*/pose/*")
+    if scoped:
+        subs.append(f"{p}/to/{name}/elect/*")
+    elif every_pose:
+        subs += [f"{p}/cell/*/*/elect/*", f"{p}/to/*/elect/*"]
+    return subs
+
+
+def cell_subscription(keys: Keys, cell: tuple[int, int], *, every_pose: bool) -> str:
+    """The key expression for one cell a node listens to (only its election broadcasts when
+    the node hears every cell's poses already)."""
+    return keys.cell(cell, "elect" if every_pose else "*", "*")
+
+
+def matches(expr: str, key: str) -> bool:
+    """Whether key expression `expr` (whose wildcards are whole `*` chunks) matches `key`:
+    what Zenoh decides for the expressions above (the in-memory bus uses it)."""
+    e, k = expr.split("/"), key.split("/")
+    return len(e) == len(k) and all(a == "*" or a == b for a, b in zip(e, k, strict=True))
 
 
 class NodeTransport(Protocol):
@@ -97,9 +167,13 @@ class NodeTransport(Protocol):
     inbox: queue.Queue[Inbound]
     dropped: int  # inbound items lost because the loop fell behind [1]
 
-    def publish(self, payload: bytes) -> None: ...
+    def publish(self, payload: bytes) -> None: ...  # a chain or a bye: to every node
 
-    def publish_election(self, payload: bytes) -> None: ...
+    def publish_pose(self, payload: bytes) -> None: ...  # to the nodes that could hear it
+
+    def publish_election(self, payload: bytes, to: str | None = None) -> None: ...
+
+    def move(self, pos: tuple[float, float]) -> None: ...  # the node is now at pos [m]
 
     def publish_done(self, payload: bytes) -> None: ...  # virtual time: to the coordinator
 

@@ -133,7 +133,7 @@ class ElectionPort:
         self.link, self.outbox, self.log = link, outbox, log
         self.reject, self.order, self.follow = reject, order, follow
         self.is_base = kind == "base"
-        self.filter = SeqFilter()
+        self.filters: dict[str, SeqFilter] = {}  # by subscription path (Keys.path_of)
         # (release time [s], micro step (virtual time, else 0), order, message)
         self.pending: list[tuple[float, int, int, Elect]] = []
         self.elected: Committed | None = None  # lockstep base: the decision of this step
@@ -241,9 +241,11 @@ class ElectionPort:
             self.release(now)
 
     def on_inbound(self, payload: bytes, key_src: str | None, sender_pos: Vec | None,
-                   own_pos: Vec, sent_key: tuple[float, int] | None = None) -> None:
+                   own_pos: Vec, sent_key: tuple[float, int] | None = None,
+                   path: str = "elect") -> None:
         """An election message from the transport: validate, then queue it on the link.
         `sender_pos` is the sender's latest pose (real time judges the link on it).
+        `path`: the subscription it came on (Keys.path_of), whose sequence filter judges it.
         `sent_key` (virtual time): the event key of the window it was sent in; it is due at
         t_send + delay, and after that key even when the delay is zero.
         Real and virtual time ask the link model first: what the radio did not carry was
@@ -268,14 +270,17 @@ class ElectionPort:
             return
         if e.src == self.name:
             return
-        stale = self.filter.accept(e)  # type: ignore[arg-type]
+        filt = self.filters.get(path)
+        if filt is None:
+            filt = self.filters[path] = SeqFilter()
+        stale = filt.accept(e)  # type: ignore[arg-type]
         if stale is not None:
             self.reject(stale.reason, e.src)
             return
         # --duplicate: the copy meets the filter right behind the original (not in lockstep,
         # where when a message is taken from the transport is not deterministic)
         if not self.lockstep and self.link.duplicated(e.src, self.name, e.seq):
-            copy = self.filter.accept(e)  # type: ignore[arg-type]
+            copy = filt.accept(e)  # type: ignore[arg-type]
             if copy is not None:
                 self.reject(copy.reason, e.src)
         if self.lockstep:

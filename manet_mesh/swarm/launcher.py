@@ -76,15 +76,16 @@ class Launcher:
         self.restarts: dict[str, int] = {}  # --restart: starts so far after the first
         self.extra_groups: set[int] = set()  # process groups of restarts that needed one
         self.sampler: ResourceSampler | None = None  # /proc of the children, once a wall s
+        self.router: Child | None = None  # --topology router: our Zenoh router process
 
     def _argv(self, name: str, t0: float) -> list[str]:
         argv = [sys.executable, "-m", module_of(name), "--scenario", self.sc.source,
                 "--run-id", self.run_id, "--run-dir", str(self.out), "--t0", repr(t0),
                 "--parent-pid", str(os.getpid()),
                 "--startup-timeout", repr(self.startup_timeout), *node_argv(self.opts)]
-        if name == "base":
+        if name == "base" and self.opts.topology == "mesh":
             argv += ["--listen", self.hub]
-        else:
+        else:  # with a router every node is its client
             argv += ["--connect", self.hub]
         if name.startswith("antenna-"):
             argv += ["--name", name]
@@ -112,6 +113,8 @@ class Launcher:
                 print(f"launch: fault {f.spec()}", file=sys.stderr)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
+        if self.opts.topology == "router":
+            self._start_router(env)
         for spec in self.sc.nodes:
             with (self.out / "nodes" / f"{spec.name}.stderr").open("wb") as err:
                 proc = subprocess.Popen(
@@ -128,10 +131,30 @@ class Launcher:
             sim_time=(lambda wall: (wall - t0) * self.opts.speed) if realtime else None)
         self.sample()
 
+    def _start_router(self, env: dict[str, str]) -> None:
+        """The router leads the process group; the nodes start once it listens (a client
+        session fails at open when its router does not answer)."""
+        from manet_mesh.swarm.router import wait_until_listening
+
+        argv = [sys.executable, "-m", "manet_mesh.swarm.router", "--listen", self.hub,
+                "--parent-pid", str(os.getpid())]
+        with (self.out / "router.stderr").open("wb") as err:
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=err,
+                                    stderr=subprocess.STDOUT, env=env, process_group=0)
+        self.pgid = proc.pid
+        self.router = Child("router", proc)
+        self._write_pids()
+        wait_until_listening(self.hub, time.monotonic() + self.startup_timeout,
+                             alive=lambda: proc.poll() is None)
+
     def _ours(self) -> list[tuple[str, int]]:
         """The children not yet reaped (a PID stays ours until then), and this process."""
         return [("launcher", os.getpid())] + [
-            (c.name, c.proc.pid) for c in self.children if c.proc.returncode is None]
+            (c.name, c.proc.pid) for c in self._all() if c.proc.returncode is None]
+
+    def _all(self) -> list[Child]:
+        """Every child: the router (if any), then the nodes' processes."""
+        return ([self.router] if self.router is not None else []) + self.children
 
     def sample(self) -> None:
         """CPU and RSS of every node process into OUT/resources.csv, about once a wall
@@ -142,11 +165,19 @@ class Launcher:
     def _write_pids(self) -> None:
         """name -> pid of its current process (a restarted node's latest)."""
         with (self.out / "pids.json").open("w") as fh:
-            json.dump({c.name: c.proc.pid for c in self.children}, fh, indent=2)
+            json.dump({c.name: c.proc.pid for c in self._all()}, fh, indent=2)
 
     def poll(self) -> bool:
-        """Report newly dead nodes; True while any child still runs."""
+        """Report newly dead nodes; True while any node still runs."""
         running = False
+        r = self.router
+        if r is not None and r.proc.poll() is not None and not r.lost_reported:
+            r.lost_reported = True  # the nodes lose each other: the run will show it
+            self.events.append({"t": None, "node": "router", "kind": "router_lost",
+                                "detail": f"exit status {r.proc.returncode}",
+                                "fields": {"exit_status": r.proc.returncode}})
+            print(f"launch: the router (pid {r.proc.pid}) ended with status "
+                  f"{r.proc.returncode}", file=sys.stderr)
         for c in self.children:
             rc = c.proc.poll()
             if rc is None:
@@ -246,26 +277,41 @@ class Launcher:
 
     def stop(self) -> None:
         """End the whole group: SIGTERM, then SIGKILL what is left after GRACE seconds (a
-        paused node is resumed first, so that it can end cleanly too)."""
+        paused node is resumed first, so that it can end cleanly too).  With a router the
+        nodes are asked first, by PID, and the router only once they are gone: their last
+        messages (Bye, the final log flush's peers) travel through it."""
         if self.sampler is not None:
             self.sampler.close()
         if self.pgid is None:
             return
         groups = [self.pgid, *sorted(self.extra_groups)]
+        deadline = time.monotonic() + GRACE
+        if self.router is not None:
+            for c in self.children:
+                if c.proc.poll() is None:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(c.proc.pid, signal.SIGCONT)
+                        os.kill(c.proc.pid, signal.SIGTERM)
+            self._wait(self.children, deadline)
         for g in groups:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(g, signal.SIGCONT)
                 os.killpg(g, signal.SIGTERM)
-        deadline = time.monotonic() + GRACE
-        for c in self.children:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        self._wait(self._all(), max(deadline, time.monotonic() + 1.0))
         for g in groups:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(g, signal.SIGKILL)
-        for c in self.children:
+        for c in self._all():
             c.proc.wait()
+        if self.router is not None:
+            self.router.lost_reported = True  # stopped by us: not a loss
         self.poll()
+
+    @staticmethod
+    def _wait(children: list[Child], deadline: float) -> None:
+        for c in children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
 
 
 def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
@@ -292,7 +338,8 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
         if opts.clock == "virtual":
             _watch_virtual(la, plan)
             return _status(la, status)
-        with Monitor(la.run_id, la.hub, scenario, progress=opts.progress) as mon:
+        with Monitor(la.run_id, la.hub, scenario, progress=opts.progress,
+                     topology=opts.topology) as mon:
             while la.poll() or restarts.pending:
                 busy = faults.pending or restarts.pending
                 mon.update(timeout=0.02 if busy else 0.5)  # [wall s]
@@ -338,9 +385,10 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
     # the lookahead is the smallest delay of any radio message: the run's T_c, or less in a
     # degrade window (LinkModel.min_delay)
     with (CoordinatorHost(la.run_id, la.hub, names, plan.faults, lookahead=plan.lookahead,
-                          step=la.sc.T,
-                          barriers=barrier_phases(names, la.sc.T, la.opts.phases)) as host,
-          Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress) as mon):
+                          step=la.sc.T, barriers=barrier_phases(names, la.sc.T, la.opts.phases),
+                          topology=la.opts.topology) as host,
+          Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress,
+                  topology=la.opts.topology) as mon):
         shown = time.monotonic()
         try:
             while la.poll():

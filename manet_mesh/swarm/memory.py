@@ -14,7 +14,15 @@ from __future__ import annotations
 import queue
 import threading
 
-from manet_mesh.swarm.bus import Inbound, Keys, stable_incarnation
+from manet_mesh.swarm.bus import (
+    Inbound,
+    Keys,
+    cell_subscription,
+    matches,
+    stable_incarnation,
+    subscriptions,
+)
+from manet_mesh.swarm.cells import CellGrid, Scope
 
 
 class MemoryBus:
@@ -27,8 +35,12 @@ class MemoryBus:
         self.sent: list[Inbound] = []  # everything published, in order
         self.dones: queue.Queue[Inbound] = queue.Queue()  # virtual time: to the coordinator
 
-    def transport(self, name: str, incarnation: str | None = None) -> MemoryTransport:
-        tr = MemoryTransport(self, name, incarnation or stable_incarnation(name))
+    def transport(self, name: str, incarnation: str | None = None, *,
+                  grid: CellGrid | None = None, every_pose: bool = False,
+                  pose_to_all: bool = False) -> MemoryTransport:
+        """A member; `grid`, `every_pose`, `pose_to_all` as for the Zenoh transport."""
+        tr = MemoryTransport(self, name, incarnation or stable_incarnation(name), grid=grid,
+                             every_pose=every_pose, pose_to_all=pose_to_all)
         with self.lock:
             existing = list(self.members.values())
             self.members[name] = tr
@@ -45,7 +57,8 @@ class MemoryBus:
             if sender is not None and sender not in self.members:
                 return
             self.sent.append(item)
-            targets = [t for n, t in self.members.items() if n != sender]
+            targets = [t for n, t in self.members.items() if n != sender
+                       and (item.kind not in ("msg", "elect") or t.hears(item.key))]
         for t in targets:
             t.inbox.put(item)
 
@@ -70,16 +83,51 @@ class MemoryBus:
 
 
 class MemoryTransport:
-    def __init__(self, bus: MemoryBus, name: str, incarnation: str) -> None:
+    def __init__(self, bus: MemoryBus, name: str, incarnation: str, *,
+                 grid: CellGrid | None = None, every_pose: bool = False,
+                 pose_to_all: bool = False) -> None:
         self.bus, self.keys, self.name, self.incarnation = bus, bus.keys, name, incarnation
         self.inbox: queue.Queue[Inbound] = queue.Queue()
         self.dropped = 0
+        self.scope = Scope(grid) if grid is not None else None
+        self.every_pose, self.pose_to_all = every_pose, pose_to_all
+
+    def hears(self, key: str) -> bool:
+        """What the Zenoh transport's subscriptions (bus.subscriptions) would match."""
+        exprs = subscriptions(self.keys, self.name, scoped=self.scope is not None,
+                              every_pose=self.every_pose)
+        if self.scope is not None:
+            exprs += [cell_subscription(self.keys, c, every_pose=self.every_pose)
+                      for c in self.scope.listening]
+        return any(matches(e, key) for e in exprs)
+
+    def move(self, pos: tuple[float, float]) -> None:
+        if self.scope is not None:
+            with self.bus.lock:
+                self.scope.move(pos)
 
     def publish(self, payload: bytes) -> None:
         self.bus.deliver(Inbound("msg", self.keys.msg(self.name), payload), self.name)
 
-    def publish_election(self, payload: bytes) -> None:
-        self.bus.deliver(Inbound("elect", self.keys.elect(self.name), payload), self.name)
+    def publish_pose(self, payload: bytes) -> None:
+        if self.scope is None:
+            key = self.keys.msg(self.name)
+        elif self.pose_to_all:
+            key = self.keys.everyone("pose", self.name)
+        else:
+            assert self.scope.cell is not None, "move() first"
+            key = self.keys.cell(self.scope.cell, "pose", self.name)
+        self.bus.deliver(Inbound("msg", key, payload), self.name)
+
+    def publish_election(self, payload: bytes, to: str | None = None) -> None:
+        if self.scope is None:
+            key = self.keys.elect(self.name)
+        elif to is not None:
+            key = self.keys.to(to, self.name)
+        else:
+            assert self.scope.cell is not None, "move() first"
+            key = self.keys.cell(self.scope.cell, "elect", self.name)
+        self.bus.deliver(Inbound("elect", key, payload), self.name)
 
     def publish_done(self, payload: bytes) -> None:
         self.bus.dones.put(Inbound("done", self.keys.done(self.name), payload))

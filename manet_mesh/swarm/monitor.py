@@ -25,14 +25,16 @@ from manet_mesh.wire import ChainMsg, Pose, Reject, decode
 
 class Monitor:
     def __init__(self, run_id: str, hub: str, scenario: Scenario, *,
-                 progress: str = "auto") -> None:
+                 progress: str = "auto", topology: str = "mesh") -> None:
         """progress: "bar" redraws one line in place, "lines" prints one every 5 s, "auto"
         picks bar on a terminal and lines otherwise, "none" does not even listen."""
         self.sc = scenario
         self.names = [n.name for n in scenario.nodes]
         self.enabled = progress != "none"  # listen to the swarm
-        self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12], listen="tcp/127.0.0.1:0",
-                            connect=[hub], member=False)
+        mesh = topology == "mesh"
+        self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12],
+                            listen="tcp/127.0.0.1:0" if mesh else None, connect=[hub],
+                            member=False, mode="peer" if mesh else "client", every_pose=True)
         self.poses: dict[str, Pose] = {}
         self.chain: ChainMsg | Commit | None = None
         self.live: set[str] = set()

@@ -45,14 +45,17 @@ class Outbox:
         """Number `msg` (its own seq is ignored), publish it; returns what was sent."""
         msg = replace(msg, seq=self.seq)
         data = encode(msg)
-        self.tr.publish(data)
+        if isinstance(msg, Pose):
+            self.tr.publish_pose(data)
+        else:
+            self.tr.publish(data)
         self.log.tx(msg.t_send, type(msg).__name__.lower(), msg.seq, len(data))
         self.seq += 1
         return msg
 
     def send_election(self, msg: ElectionMsg, now: float) -> None:
         data = encode_election(msg, self.seq, now)
-        self.tr.publish_election(data)
+        self.tr.publish_election(data, msg.to)
         self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
         self.seq += 1
         self.election_sent += 1

@@ -17,6 +17,7 @@ from typing import Any
 from manet_mesh.initial import initial_positions
 from manet_mesh.network.link import LinkModel
 from manet_mesh.scenario import Scenario, ScenarioError
+from manet_mesh.swarm.cells import CellGrid, grid_for
 from manet_mesh.swarm.faults import Fault, link_windows, parse_fault, validate
 from manet_mesh.swarm.options import OptionError, RunOptions, not_applying, resolve
 from manet_mesh.swarm.restart import Restart, parse_restart, validate_restarts
@@ -82,6 +83,15 @@ def link_model(sc: Scenario, opts: RunOptions, faults: Sequence[Fault]) -> LinkM
     partitions, degrades = link_windows(faults, names)
     return LinkModel(opts.link(), sc.seed, {n.name: n.r_max for n in sc.nodes}, sc.obstacles,
                      partitions=partitions, degrades=degrades)
+
+
+def traffic_grid(sc: Scenario, opts: RunOptions) -> CellGrid | None:
+    """The cells of neighbour-only traffic (cells.py), None when every message goes to
+    every process: lockstep and virtual time (their barriers count every message), or
+    `--traffic everyone`, or a radio of unbounded range."""
+    if opts.clock != "realtime" or opts.traffic != "neighbours":
+        return None
+    return grid_for([n.r_max for n in sc.nodes], [n.v_max for n in sc.nodes])
 
 
 def check_clock(faults: Sequence[Fault], opts: RunOptions, T: float) -> None:

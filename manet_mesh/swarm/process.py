@@ -44,7 +44,7 @@ from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
 from manet_mesh.swarm.faults import Fault, link_boundaries
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
-from manet_mesh.swarm.plan import link_model, run_faults
+from manet_mesh.swarm.plan import link_model, run_faults, traffic_grid
 from manet_mesh.swarm.skew import skews
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
@@ -117,6 +117,7 @@ class NodeProcess:
         start = initial_positions(sc)
         here = cfg.start_pos or (float(start[self.index, 0]), float(start[self.index, 1]))
         self.node = Node(self.index, sc, here, Tuning())
+        transport.move(here)  # neighbour-only traffic: listen around here before anything
         self.is_base = self.index == 0
         self.faults = cfg.faults
         self.link = link_model(sc, self.opts, self.faults)
@@ -124,7 +125,7 @@ class NodeProcess:
         # receiver's link model applies them by t_send), at their exact times
         self.link_events = link_boundaries(self.faults) if self.is_base else []
         self.outbox = Outbox(transport, log, start_number=cfg.restart)
-        self.seq_filter = SeqFilter()
+        self.seq_filters: dict[str, SeqFilter] = {}  # by the path a message came on
         self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
         self.poses: dict[int, dict[str, Pose]] = {}  # lockstep: raw poses by step
         self.latest: dict[str, Pose] = {}  # latest raw pose per node (control plane)
@@ -207,12 +208,13 @@ class NodeProcess:
         if isinstance(msg, ChainMsg) and msg.src != "base":
             self.reject(f"chain from {msg.src}: only the base publishes the chain", msg.src)
             return
-        stale = self.seq_filter.accept(msg)
+        path = self.tr.keys.path_of(item.key)
+        stale = self.seq_filter(path).accept(msg)
         if stale is not None:
             self.reject(stale.reason, msg.src)
             return
         if self.link.duplicated(msg.src, self.cfg.name, msg.seq):
-            self.duplicate(msg)
+            self.duplicate(msg, path)
         if isinstance(msg, Pose):
             self.latest[msg.src] = msg
             if self.lockstep:  # kept by step until the barrier of that step
@@ -237,7 +239,7 @@ class NodeProcess:
         sender = self.latest.get(self.tr.keys.sender_of(item.key) or "")
         self.election.on_inbound(item.payload, self.tr.keys.sender_of(item.key),
                                  None if sender is None else sender.pos, self.node.pos,
-                                 sent_key)
+                                 sent_key, path=self.tr.keys.path_of(item.key))
 
     def _membership(self, item: Inbound) -> None:
         """A liveliness token appeared or went away."""
@@ -305,12 +307,20 @@ class NodeProcess:
         if name in self.incarnations:
             self.live[name] = self.incarnations[name]
 
-    def duplicate(self, msg: Pose | ChainMsg | Bye) -> None:
+    def seq_filter(self, path: str) -> SeqFilter:
+        """The sequence filter of one subscription path (Keys.path_of): a sender's messages
+        on two paths may overtake each other in Zenoh's delivery."""
+        f = self.seq_filters.get(path)
+        if f is None:
+            f = self.seq_filters[path] = SeqFilter()
+        return f
+
+    def duplicate(self, msg: Pose | ChainMsg | Bye, path: str = "msg") -> None:
         """The radio delivered `msg` twice (--duplicate): the copy, right behind the original,
         meets the sequence filter, which drops it as a duplicate seq and counts it.  Logged at
         t_send in lockstep (when a message is taken from the transport is not deterministic
         there), else when it is handled."""
-        copy = self.seq_filter.accept(msg)
+        copy = self.seq_filter(path).accept(msg)
         if copy is not None:
             self.reject(copy.reason, msg.src, msg.t_send if self.lockstep else None)
 
@@ -518,6 +528,7 @@ class NodeProcess:
         for ev in out.events:
             self.log.event(ev.t, ev.node, ev.kind, ev.detail, **dict(ev.fields))
         nd.integrate()
+        self.tr.move(nd.pos)
 
     def hold_still(self, steps: range, phase: float) -> None:
         """Real time: steps not run in time are logged held still, not replayed."""
@@ -642,8 +653,12 @@ def _main(cfg: NodeConfig) -> int:
     suffix = f".r{cfg.restart}" if cfg.restart else ""  # merge finds a node's logs by metadata
     with (NodeLogWriter(node_dir / f"{cfg.name}{suffix}.mcap", name=cfg.name, run_id=cfg.run_id,
                         incarnation=incarnation, clock=cfg.options.clock) as log,
-          Transport(cfg.run_id, cfg.name, incarnation, listen=cfg.listen,
-                    connect=cfg.connect, express=cfg.options.clock == "virtual") as tr):
+          Transport(cfg.run_id, cfg.name, incarnation,
+                    listen=cfg.listen if cfg.options.topology == "mesh" else None,
+                    connect=cfg.connect, express=cfg.options.clock == "virtual",
+                    mode="peer" if cfg.options.topology == "mesh" else "client",
+                    grid=traffic_grid(cfg.scenario, cfg.options), every_pose=cfg.name == "base",
+                    pose_to_all=cfg.name == "agent") as tr):
         log.scenario(cfg.scenario.to_record())
         proc = NodeProcess(cfg, tr, log)
 

@@ -17,18 +17,21 @@ from typing import Any
 
 import zenoh
 
-from manet_mesh.swarm.bus import Inbound, Keys
+from manet_mesh.swarm.bus import Inbound, Keys, cell_subscription, subscriptions
+from manet_mesh.swarm.cells import Cell, CellGrid, Scope
 
 QUEUE_CAPACITY = 65_536  # inbound items buffered between callback and loop [1]
 
 
-def zenoh_config(listen: str = "tcp/127.0.0.1:0", connect: list[str] | None = None,
-                 lease_ms: int = 2000) -> zenoh.Config:
-    """Peer mode, explicit loopback endpoints, multicast scouting off (gossip completes it)."""
+def zenoh_config(listen: str | None = "tcp/127.0.0.1:0", connect: list[str] | None = None,
+                 lease_ms: int = 2000, mode: str = "peer") -> zenoh.Config:
+    """Explicit loopback endpoints, multicast scouting off.  `mode` "peer": gossip completes
+    a full mesh of direct links; "client": everything goes through the router we connect
+    to (router.py), one link per process."""
     conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
     conf.insert_json5("connect/endpoints", json.dumps(connect or []))
     # Every node connects to the base's endpoint (the hub).  When the base is killed and
     # restarted, the others reconnect to it on Zenoh's retry schedule, by default up to
@@ -44,21 +47,32 @@ def zenoh_config(listen: str = "tcp/127.0.0.1:0", connect: list[str] | None = No
 class Transport:
     """A node's Zenoh session: publish own messages, receive everyone's through a queue."""
 
-    def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str,
+    def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str | None,
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
-                 express: bool = False) -> None:
+                 express: bool = False, mode: str = "peer", grid: CellGrid | None = None,
+                 every_pose: bool = False, pose_to_all: bool = False) -> None:
         """`express`: send each message at once, unbatched, and never drop it for congestion
         (virtual time: every window waits for every message it counts, so a message dropped
-        by a congested queue, as happened beside CPU-bound processes, stalls the run)."""
+        by a congested queue, as happened beside CPU-bound processes, stalls the run).
+        `grid`: neighbour-only traffic (cells.py); None: every message to every process.
+        `every_pose`: hear every node's pose whatever the cells (the base, an observer);
+        `pose_to_all`: this node's poses go to every node (the agent's `done_at` ends the
+        run everywhere)."""
         self.keys = Keys(run_id)
         self.prefix = self.keys.prefix
         self.name = name
         self.incarnation = incarnation
         self.inbox: queue.Queue[Inbound] = queue.Queue(maxsize=QUEUE_CAPACITY)
         self.dropped = 0  # items lost because the loop fell behind [1]
-        self._conf = zenoh_config(listen, connect, lease_ms)
+        self._conf = zenoh_config(listen, connect, lease_ms, mode)
         self._session: Any = None
         self._keep: list[Any] = []
+        self.scope = Scope(grid) if grid is not None else None
+        self.every_pose = every_pose
+        self.pose_to_all = pose_to_all
+        self._cell_subs: dict[Cell, Any] = {}
+        self._cell_pubs: dict[tuple[Cell, str], Any] = {}  # the current cell's only
+        self._to_pubs: dict[str, Any] = {}
         self._member = member  # declare a liveliness token (observers such as the launcher don't)
         self._express = express
 
@@ -69,8 +83,10 @@ class Transport:
                       else zenoh.CongestionControl.DROP)
         self._pub = s.declare_publisher(self.keys.msg(self.name),
                                         congestion_control=congestion, express=self._express)
-        self._keep.append(s.declare_subscriber(f"{self.prefix}/msg/*", self._on_msg))
-        self._keep.append(s.declare_subscriber(f"{self.prefix}/elect/*", self._on_elect))
+        self._congestion = congestion
+        for expr in subscriptions(self.keys, self.name, scoped=self.scope is not None,
+                                  every_pose=self.every_pose):
+            self._keep.append(s.declare_subscriber(expr, self._on_sample))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
         self._done_pub = s.declare_publisher(self.keys.done(self.name), express=True,
                                              congestion_control=zenoh.CongestionControl.BLOCK)
@@ -86,10 +102,14 @@ class Transport:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        for item in reversed(self._keep):
+        for item in [*self._cell_subs.values(), *self._cell_pubs.values(),
+                     *self._to_pubs.values(), *reversed(self._keep)]:
             with contextlib.suppress(Exception):  # best effort on the way out
                 item.undeclare()
         self._keep.clear()
+        self._cell_subs.clear()
+        self._cell_pubs.clear()
+        self._to_pubs.clear()
         if self._session is not None:
             self._session.close()
             self._session = None
@@ -100,14 +120,14 @@ class Transport:
         except queue.Full:
             self.dropped += 1
 
-    def _on_msg(self, sample: Any) -> None:
-        self._push(Inbound("msg", str(sample.key_expr), bytes(sample.payload.to_bytes())))
-
-    def _on_elect(self, sample: Any) -> None:
-        self._push(Inbound("elect", str(sample.key_expr), bytes(sample.payload.to_bytes())))
 
     def _on_grant(self, sample: Any) -> None:
         self._push(Inbound("grant", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+
+    def _on_sample(self, sample: Any) -> None:
+        key = str(sample.key_expr)
+        self._push(Inbound("elect" if self.keys.channel_of(key) == "elect" else "msg", key,
+                           bytes(sample.payload.to_bytes())))
 
     def _on_alive(self, sample: Any) -> None:
         gone = sample.kind == zenoh.SampleKind.DELETE
@@ -132,8 +152,59 @@ class Transport:
     def publish(self, payload: bytes) -> None:
         self._pub.put(payload)
 
-    def publish_election(self, payload: bytes) -> None:
-        self._elect_pub.put(payload)
+    def publish_pose(self, payload: bytes) -> None:
+        if self.scope is None:
+            self._pub.put(payload)
+        elif self.pose_to_all:
+            self._publisher(self.keys.everyone("pose", self.name)).put(payload)
+        else:
+            self._cell_publisher("pose").put(payload)
+
+    def publish_election(self, payload: bytes, to: str | None = None) -> None:
+        if self.scope is None:
+            self._elect_pub.put(payload)
+        elif to is not None:
+            pub = self._to_pubs.get(to)
+            if pub is None:
+                pub = self._to_pubs[to] = self._declare_pub(self.keys.to(to, self.name))
+            pub.put(payload)
+        else:
+            self._cell_publisher("elect").put(payload)
+
+    def move(self, pos: tuple[float, float]) -> None:
+        """Listen to the cells around `pos` [m] (new ones first, then drop the old)."""
+        if self.scope is None:
+            return
+        add, drop = self.scope.move(pos)
+        for cell in sorted(add):
+            self._cell_subs[cell] = self._session.declare_subscriber(
+                cell_subscription(self.keys, cell, every_pose=self.every_pose), self._on_sample)
+        for cell in drop:
+            with contextlib.suppress(Exception):
+                self._cell_subs.pop(cell).undeclare()
+        if add or drop:  # the publishers of the cell left behind go
+            for k in [k for k in self._cell_pubs if k[0] != self.scope.cell]:
+                with contextlib.suppress(Exception):
+                    self._cell_pubs.pop(k).undeclare()
+
+    def _cell_publisher(self, channel: str) -> Any:
+        assert self.scope is not None and self.scope.cell is not None, "move() first"
+        k = (self.scope.cell, channel)
+        pub = self._cell_pubs.get(k)
+        if pub is None:
+            pub = self._cell_pubs[k] = self._declare_pub(
+                self.keys.cell(self.scope.cell, channel, self.name))
+        return pub
+
+    def _publisher(self, key: str) -> Any:
+        pub = self._to_pubs.get(key)
+        if pub is None:
+            pub = self._to_pubs[key] = self._declare_pub(key)
+        return pub
+
+    def _declare_pub(self, key: str) -> Any:
+        return self._session.declare_publisher(key, congestion_control=self._congestion,
+                                               express=self._express)
 
     def publish_done(self, payload: bytes) -> None:
         self._done_pub.put(payload)

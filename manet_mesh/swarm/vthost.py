@@ -34,10 +34,12 @@ class CoordinatorHost:
     def __init__(self, run_id: str, hub: str, names: Sequence[str],
                  faults: Sequence[Fault] = (), *, lookahead: float = 0.0,
                  step: float = 0.0,
-                 barriers: Sequence[tuple[float, int]] = ((0.0, 1), (0.0, 2))) -> None:
+                 barriers: Sequence[tuple[float, int]] = ((0.0, 1), (0.0, 2)),
+                 topology: str = "mesh") -> None:
         """`lookahead` [s], `step` [s], `barriers`: as Coordinator's."""
         self.keys = Keys(run_id)
         self.hub = hub
+        self.topology = topology  # "mesh" (a peer of the nodes) or "router" (a client)
         self.roster = frozenset(names)
         self.coord = Coordinator(names, faults, lookahead=lookahead, step=step,
                                  barriers=barriers)
@@ -53,7 +55,9 @@ class CoordinatorHost:
         self._keep: list[Any] = []
 
     def __enter__(self) -> CoordinatorHost:
-        self._session = zenoh.open(zenoh_config("tcp/127.0.0.1:0", [self.hub]))
+        mesh = self.topology == "mesh"
+        self._session = zenoh.open(zenoh_config("tcp/127.0.0.1:0" if mesh else None, [self.hub],
+                                                mode="peer" if mesh else "client"))
         self._keep.append(self._session.declare_subscriber(
             f"{self.keys.prefix}/vt/done/*", self._on_done))
         self._pub = self._session.declare_publisher(
