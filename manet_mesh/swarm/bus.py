@@ -11,6 +11,7 @@ Keys (every one under `manet/<run-id>/`, so two runs on one machine never mix):
   to/<dst>/elect/<name>      ... a unicast election message, under its addressee
   all/pose/<name>            ... a pose every node hears (the agent's)
   alive/<name>/<incarnation> liveliness token of a running node process
+  start                      real time: the launcher's announcement of sim t = 0 (startmsg.py)
   vt/grant                   virtual time: the coordinator's grants (manet_mesh.swarm.grants)
   vt/done/<name>             virtual time: node <name>'s reports to the coordinator
 """
@@ -27,7 +28,7 @@ from typing import Literal, Protocol
 class Inbound:
     """One item handed from the transport's receive side to the node loop."""
 
-    kind: Literal["msg", "elect", "alive", "gone", "grant", "done"]
+    kind: Literal["msg", "elect", "alive", "gone", "grant", "done", "start"]
     key: str
     payload: bytes  # empty for liveliness items
 
@@ -71,6 +72,9 @@ class Keys:
 
     def grant(self) -> str:
         return f"{self.prefix}/vt/grant"
+
+    def start(self) -> str:
+        return f"{self.prefix}/start"
 
     def done(self, name: str) -> str:
         return f"{self.prefix}/vt/done/{name}"

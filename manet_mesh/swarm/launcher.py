@@ -71,7 +71,10 @@ class Launcher:
         self.pgid: int | None = None
         self.events: list[dict[str, Any]] = []
         self.interrupted = False
-        self.t0_wall = 0.0  # realtime: wall time of sim t = 0 [s]
+        self.t0_wall = 0.0  # realtime: wall time of sim t = 0 [s]; nan until announced
+        self.started_wall = time.time()  # [s]
+        self._start_payload: bytes | None = None
+        self._announced = -math.inf  # when the start was last announced [wall s]
         self.killed_at: dict[str, float] = {}  # by a scheduled --kill, at sim t [s]
         self.restarts: dict[str, int] = {}  # --restart: starts so far after the first
         self.extra_groups: set[int] = set()  # process groups of restarts that needed one
@@ -80,7 +83,8 @@ class Launcher:
 
     def _argv(self, name: str, t0: float) -> list[str]:
         argv = [sys.executable, "-m", module_of(name), "--scenario", self.sc.source,
-                "--run-id", self.run_id, "--run-dir", str(self.out), "--t0", repr(t0),
+                "--run-id", self.run_id, "--run-dir", str(self.out),
+                *(["--await-start"] if math.isnan(t0) else ["--t0", repr(t0)]),
                 "--parent-pid", str(os.getpid()),
                 "--startup-timeout", repr(self.startup_timeout), *node_argv(self.opts)]
         if name == "base" and self.opts.topology == "mesh":
@@ -97,17 +101,10 @@ class Launcher:
 
     def start(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
-        # Realtime: sim t = 0 a little after every process has had time to import and join
-        # (imports alone take ~1.5 s of CPU per process on 2 cores).
-        t0 = time.time() + (10.0 + 1.0 * len(self.sc.nodes) if self.opts.clock == "realtime"
-                            else 0.0)  # lockstep and virtual time do not read it
-        self.t0_wall = t0
-        with (self.out / "run.json").open("w") as fh:
-            json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
-                       "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
-                       "scenario_source": self.sc.source, "seed": self.sc.seed,
-                       "options": to_json(self.opts), "t0_wall": t0,
-                       "faults": [f.spec() for f in self.plan.faults]}, fh, indent=2)
+        # Realtime: sim t = 0 is announced once every node is ready (announce_start); until
+        # then run.json says t0_wall null.  Lockstep and virtual time do not read it.
+        self.t0_wall = math.nan if self.opts.clock == "realtime" else time.time()
+        self._write_run_json()
         if self.opts.nemesis is not None:  # the drawn schedule, also in run.json "faults"
             for f in self.plan.faults:
                 print(f"launch: fault {f.spec()}", file=sys.stderr)
@@ -118,7 +115,7 @@ class Launcher:
         for spec in self.sc.nodes:
             with (self.out / "nodes" / f"{spec.name}.stderr").open("wb") as err:
                 proc = subprocess.Popen(
-                    self._argv(spec.name, t0), stdin=subprocess.DEVNULL,
+                    self._argv(spec.name, self.t0_wall), stdin=subprocess.DEVNULL,
                     stdout=err, stderr=subprocess.STDOUT, env=env,
                     process_group=0 if self.pgid is None else self.pgid)
             if self.pgid is None:
@@ -128,8 +125,55 @@ class Launcher:
         realtime = self.opts.clock == "realtime"
         self.sampler = ResourceSampler(
             self.out / RESOURCES_CSV,
-            sim_time=(lambda wall: (wall - t0) * self.opts.speed) if realtime else None)
+            sim_time=(lambda wall: (wall - self.t0_wall) * self.opts.speed) if realtime
+            else None)
         self.sample()
+
+    def _write_run_json(self) -> None:
+        t0 = None if math.isnan(self.t0_wall) else self.t0_wall
+        tmp = self.out / "run.json.tmp"
+        with tmp.open("w") as fh:
+            json.dump({"run_id": self.run_id, "key_prefix": f"manet/{self.run_id}",
+                       "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
+                       "scenario_source": self.sc.source, "seed": self.sc.seed,
+                       "options": to_json(self.opts), "t0_wall": t0,
+                       "topology": self.opts.topology,
+                       "faults": [f.spec() for f in self.plan.faults]}, fh, indent=2)
+        tmp.replace(self.out / "run.json")  # a reader never sees half a file
+
+    def announce_start(self, mon: Any) -> None:
+        """Real time: once the monitor sees every node's liveliness token (each declares it
+        when ready), fix t0 a short margin ahead, record it, and announce it (startmsg.py);
+        `keep_announcing` repeats it until t0.  TimeoutError after the startup timeout."""
+        from manet_mesh.swarm.startmsg import encode_start, margin
+
+        names = {n.name for n in self.sc.nodes}
+        deadline = time.monotonic() + self.startup_timeout
+        while not names <= mon.live:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"launch: nodes never came alive: {sorted(names - mon.live)}")
+            if not self.poll():
+                raise RuntimeError("launch: every node ended before the start")
+            mon.update(timeout=0.05)
+            self.sample()
+        self.t0_wall = time.time() + margin(len(names))
+        self._write_run_json()
+        self._start_payload = encode_start(self.t0_wall)
+        self._announced = -math.inf
+        self.keep_announcing(mon)
+        print(f"launch: every node ready {time.time() - self.started_wall:.1f} s after launch; "
+              f"sim t = 0 in {self.t0_wall - time.time():.1f} s", file=sys.stderr)
+
+    def keep_announcing(self, mon: Any) -> None:
+        """Send the start announcement again (every REPEAT s) until t0 has passed."""
+        from manet_mesh.swarm.startmsg import REPEAT
+
+        now = time.time()
+        if getattr(self, "_start_payload", None) is None or now > self.t0_wall + REPEAT:
+            return
+        if now - self._announced >= REPEAT:
+            mon.tr.publish_start(self._start_payload)
+            self._announced = now
 
     def _start_router(self, env: dict[str, str]) -> None:
         """The router leads the process group; the nodes start once it listens (a client
@@ -340,8 +384,11 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
             return _status(la, status)
         with Monitor(la.run_id, la.hub, scenario, progress=opts.progress,
                      topology=opts.topology) as mon:
+            if opts.clock == "realtime":
+                la.announce_start(mon)
             while la.poll() or restarts.pending:
-                busy = faults.pending or restarts.pending
+                la.keep_announcing(mon)
+                busy = faults.pending or restarts.pending or time.time() < la.t0_wall + 1.0
                 mon.update(timeout=0.02 if busy else 0.5)  # [wall s]
                 la.sample()
                 if busy:

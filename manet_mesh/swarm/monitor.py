@@ -30,7 +30,8 @@ class Monitor:
         picks bar on a terminal and lines otherwise, "none" does not even listen."""
         self.sc = scenario
         self.names = [n.name for n in scenario.nodes]
-        self.enabled = progress != "none"  # listen to the swarm
+        self.enabled = True  # listen to the swarm (the launcher's start handshake needs it)
+        self.show = progress != "none"  # print progress lines
         mesh = topology == "mesh"
         self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12],
                             listen="tcp/127.0.0.1:0" if mesh else None, connect=[hub],
@@ -53,9 +54,6 @@ class Monitor:
 
     def update(self, timeout: float) -> None:
         """Drain what arrived (waiting at most `timeout` wall seconds) and print a line."""
-        if not self.enabled:
-            time.sleep(timeout)  # not synchronisation: the launcher's poll period
-            return
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
@@ -83,7 +81,7 @@ class Monitor:
                 if member is not None:
                     (self.live.add if item.kind == "alive" else self.live.discard)(member[0])
         now = time.monotonic()
-        if now - self.last_print >= (0.5 if self.tty else 5.0):
+        if self.show and now - self.last_print >= (0.5 if self.tty else 5.0):
             self.last_print = now
             self._print()
 
@@ -116,7 +114,7 @@ class Monitor:
         sys.stderr.flush()
 
     def finish(self) -> None:
-        if self.enabled:
+        if self.show:
             self._print()
             if self.tty:
                 sys.stderr.write("\n")

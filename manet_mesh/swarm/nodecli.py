@@ -26,6 +26,8 @@ def parser(role: str) -> argparse.ArgumentParser:
     p.add_argument("--listen", default="tcp/127.0.0.1:0", help="own Zenoh endpoint")
     p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to join")
     p.add_argument("--t0", type=float, default=0.0, help="realtime: wall time of sim t=0 [s]")
+    p.add_argument("--await-start", action="store_true",
+                   help="realtime: take t0 from the launcher's start announcement")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="wait this long for every node to come alive [wall s]")
@@ -58,4 +60,5 @@ def config_from_args(role: str, argv: Sequence[str] | None = None) -> NodeConfig
         name=name, scenario=sc, run_id=a.run_id, run_dir=a.run_dir, listen=a.listen,
         connect=a.connect, options=opts, t0_wall=a.t0,
         parent_pid=a.parent_pid if a.parent_pid is not None else os.getppid(),
-        startup_timeout=a.startup_timeout, restart=a.start_number, start_pos=a.start_pos)
+        startup_timeout=a.startup_timeout, restart=a.start_number, start_pos=a.start_pos,
+        await_start=a.await_start)

@@ -25,7 +25,7 @@ import signal
 import time
 import uuid
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import FrameType
 
@@ -46,6 +46,7 @@ from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
 from manet_mesh.swarm.plan import link_model, run_faults, traffic_grid
 from manet_mesh.swarm.skew import skews
+from manet_mesh.swarm.startmsg import decode_start
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
@@ -68,6 +69,7 @@ class NodeConfig:
     parent_pid: int | None = None  # exit when this process is gone
     restart: int = 0  # k-th start of this node (--restart, real time); 0 = the first
     start_pos: tuple[float, float] | None = None  # a restarted node starts where it was [m]
+    await_start: bool = False  # real time: t0_wall comes from the launcher's announcement
 
     @property
     def kill_at(self) -> float | None:
@@ -138,6 +140,7 @@ class NodeProcess:
         self._order = 0
         self.said_bye: set[str] = set()
         self.seen_all = False  # realtime base: every node has been heard of
+        self.announced_t0: float | None = None  # real time: the launcher's t0 [wall s]
         if self.is_base:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
@@ -161,7 +164,10 @@ class NodeProcess:
         return max(self.t, self.wall_sim())
 
     def wall_sim(self) -> float:
-        """Real time: the sim time the wall clock says it is [s]."""
+        """Real time: the sim time the wall clock says it is [s] (0 while t0 is not yet
+        announced: what happens before the start is stamped at the start)."""
+        if self.cfg.await_start:
+            return 0.0
         return (self.wall.time() - self.cfg.t0_wall) * self.opts.speed
 
     def next_order(self) -> int:
@@ -182,6 +188,9 @@ class NodeProcess:
         if item.kind == "elect":
             if self.election is not None:
                 self._election_inbound(item, sent_key)
+            return
+        if item.kind == "start":
+            self._start_announced(item.payload)
             return
         if item.kind != "msg":
             self._membership(item)
@@ -240,6 +249,25 @@ class NodeProcess:
         self.election.on_inbound(item.payload, self.tr.keys.sender_of(item.key),
                                  None if sender is None else sender.pos, self.node.pos,
                                  sent_key, path=self.tr.keys.path_of(item.key))
+
+    def _start_announced(self, payload: bytes) -> None:
+        t0 = decode_start(payload)
+        if isinstance(t0, str):
+            self.reject(t0, "launcher")
+        elif self.announced_t0 is None:
+            self.announced_t0 = t0
+
+    def await_start(self) -> None:
+        """Real time: until the launcher's start announcement (startmsg.py), then step from
+        its t0; TimeoutError when none arrives within the startup timeout."""
+        deadline = self.wall.monotonic() + self.cfg.startup_timeout
+        while self.announced_t0 is None and not self.stopping:
+            if self.wall.monotonic() > deadline:
+                raise TimeoutError(f"{self.cfg.name}: no start announced by the launcher")
+            self.pump(min(deadline, self.wall.monotonic() + 0.5),
+                      lambda: self.announced_t0 is not None)
+        if self.announced_t0 is not None:
+            self.cfg = replace(self.cfg, t0_wall=self.announced_t0, await_start=False)
 
     def _membership(self, item: Inbound) -> None:
         """A liveliness token appeared or went away."""
@@ -588,6 +616,10 @@ class NodeProcess:
             run_realtime(self)
             return
         self.wait_for_members()
+        if self.cfg.await_start:
+            self.await_start()
+            if self.stopping:
+                return
         late = self.wall.time() - self.cfg.t0_wall
         if not self.lockstep and not self.virtual and late > 0:
             self.log.event(0.0, self.cfg.name, "late_start",

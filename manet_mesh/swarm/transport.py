@@ -88,6 +88,7 @@ class Transport:
                                   every_pose=self.every_pose):
             self._keep.append(s.declare_subscriber(expr, self._on_sample))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
+        self._keep.append(s.declare_subscriber(self.keys.start(), self._on_start))
         self._done_pub = s.declare_publisher(self.keys.done(self.name), express=True,
                                              congestion_control=zenoh.CongestionControl.BLOCK)
         self._elect_pub = s.declare_publisher(self.keys.elect(self.name),
@@ -123,6 +124,13 @@ class Transport:
 
     def _on_grant(self, sample: Any) -> None:
         self._push(Inbound("grant", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+
+    def _on_start(self, sample: Any) -> None:
+        self._push(Inbound("start", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+
+    def publish_start(self, payload: bytes) -> None:
+        """The launcher: announce sim t = 0 (startmsg.py) to every node."""
+        self._session.put(self.keys.start(), payload)
 
     def _on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
