@@ -41,9 +41,10 @@ from manet_mesh.swarm.outbox import Outbox
 from manet_mesh.wire import Reject, SeqFilter
 
 Vec = tuple[float, float]
-# In real time the node waits at most this long for inbound traffic before it looks at the
-# election's timers again, so a hop's round trip is two link delays plus twice this [wall s].
-PUMP_WAIT = 0.01
+# Real time: what a node's loop may add to a hop before it hands a delivered message over
+# (it wakes for each inbound item and at the election's next delivery or timer; this is the
+# allowance for being scheduled), so a hop's round trip is two link delays plus twice this.
+PUMP_WAIT = 0.01  # [wall s]
 # Real time: the wall time a loaded host may add to a pose's delivery (scheduling, the
 # middleware), beyond the link delay; measured p99 120 ms of middleware delay beside a
 # CPU hog, pauses of 225 ms and more [wall s].

@@ -40,7 +40,7 @@ from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
 from manet_mesh.swarm.bus import Inbound, NodeTransport, stable_incarnation
 from manet_mesh.swarm.clocks import SkewedWall, SystemWall, Wall, run_lockstep, run_realtime
-from manet_mesh.swarm.electionport import PUMP_WAIT, ElectionPort
+from manet_mesh.swarm.electionport import ElectionPort
 from manet_mesh.swarm.faults import Fault, link_boundaries
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
@@ -129,6 +129,7 @@ class NodeProcess:
         self.outbox = Outbox(transport, log, start_number=cfg.restart)
         self.seq_filters: dict[str, SeqFilter] = {}  # by the path a message came on
         self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
+        self._alive: frozenset[str] | None = None  # alive(), until `live` changes
         self.poses: dict[int, dict[str, Pose]] = {}  # lockstep: raw poses by step
         self.latest: dict[str, Pose] = {}  # latest raw pose per node (control plane)
         self.chains: dict[int, ChainMsg] = {}  # lockstep: by applies_step
@@ -279,6 +280,7 @@ class NodeProcess:
             return  # virtual time: the coordinator's grants say who lives, at which key
         if item.kind == "alive":
             self.live[name] = inc
+            self._alive = None
             self.incarnations[name] = inc
         elif self.live.get(name) == inc:
             self.lose(name)
@@ -311,6 +313,7 @@ class NodeProcess:
                                peer=name, reason="end of run")
             return
         inc = self.live.pop(name, None)
+        self._alive = None
         if inc is not None and name not in self.said_bye:
             self.log.event(self.loss_time(name), self.cfg.name, "peer_lost",
                            f"{name} (incarnation {inc}) vanished from the mesh",
@@ -334,6 +337,7 @@ class NodeProcess:
         """Virtual time: `name` is back (its lease had expired while it was paused)."""
         if name in self.incarnations:
             self.live[name] = self.incarnations[name]
+            self._alive = None
 
     def seq_filter(self, path: str) -> SeqFilter:
         """The sequence filter of one subscription path (Keys.path_of): a sender's messages
@@ -412,8 +416,10 @@ class NodeProcess:
         """Handle inbound items until the (monotonic) wall deadline or until `done()`."""
         # Election messages are handed over when the link model delivers them, not at the
         # next control step (a round is 3n + 1 hops: one step per hop would take seconds).
+        # The wait ends at the election's next delivery or timer (next_wake) or when an item
+        # arrives; the cap only bounds how stale the parent check is.
         between = self.election is not None and not self.lockstep
-        wait_cap = PUMP_WAIT if between else 0.2  # [wall s]
+        wait_cap = 0.2  # [wall s]
         while not self.stopping:
             if done is not None and done():
                 return
@@ -444,8 +450,11 @@ class NodeProcess:
         self.stopping = True
 
     def alive(self) -> frozenset[str]:
-        """The roster members whose liveliness token is held, and this node."""
-        return frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
+        """The roster members whose liveliness token is held, and this node (cached: the
+        pump asks for it at every wake, and it costs O(N))."""
+        if self._alive is None:
+            self._alive = frozenset(n for n in self.live if n in self.roster) | {self.cfg.name}
+        return self._alive
 
     # -- the step methods the clocks drive -------------------------------------------------
     def begin_step(self, t: float) -> None:
