@@ -131,21 +131,22 @@ class Keys:
         return (parts[0], parts[1]) if len(parts) == 2 else None
 
 
-def subscriptions(keys: Keys, name: str, *, scoped: bool, every_pose: bool) -> list[str]:
+def subscriptions(keys: Keys, name: str, *, scoped: bool, every_pose: bool,
+                  observer: bool = False) -> list[str]:
     """The key expressions a node's transport listens to whatever its cell (cells.py): the
     old per-sender keys (lockstep, virtual time, outside clients), the agent's poses, the
-    base's every pose, its own unicast election messages; an observer (every_pose, not
-    scoped) everything."""
+    base's every pose, its own unicast election messages.  An observer (the launcher's
+    monitor) hears the broadcasts (commits), and every pose only with `every_pose`."""
     p = keys.prefix
     subs = [f"{p}/msg/*", f"{p}/elect/*"]
-    if scoped or every_pose:
+    if scoped or every_pose or observer:
         subs.append(f"{p}/all/*/*")
     if every_pose:
         subs.append(f"{p}/cell/*/*/pose/*")
     if scoped:
         subs.append(f"{p}/to/{name}/elect/*")
-    elif every_pose:
-        subs += [f"{p}/cell/*/*/elect/*", f"{p}/to/*/elect/*"]
+    if observer:
+        subs.append(f"{p}/cell/*/*/elect/*")
     return subs
 
 

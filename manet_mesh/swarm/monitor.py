@@ -22,6 +22,8 @@ from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.transport import Transport
 from manet_mesh.wire import ChainMsg, Pose, Reject, decode
 
+FULL_VIEW = 30  # nodes up to which the monitor hears every pose and judges the bridge [1]
+
 
 class Monitor:
     def __init__(self, run_id: str, hub: str, scenario: Scenario, *,
@@ -33,9 +35,13 @@ class Monitor:
         self.enabled = True  # listen to the swarm (the launcher's start handshake needs it)
         self.show = progress != "none"  # print progress lines
         mesh = topology == "mesh"
+        # The bridge needs every pose: decoding them all costs the launcher O(N) a step,
+        # which a large swarm on 2 cores cannot spare; past FULL_VIEW it shows the agent only.
+        self.full_view = len(self.names) <= FULL_VIEW
         self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12],
                             listen="tcp/127.0.0.1:0" if mesh else None, connect=[hub],
-                            member=False, mode="peer" if mesh else "client", every_pose=True)
+                            member=False, mode="peer" if mesh else "client",
+                            every_pose=self.full_view, observer=True)
         self.poses: dict[str, Pose] = {}
         self.chain: ChainMsg | Commit | None = None
         self.live: set[str] = set()
@@ -94,7 +100,7 @@ class Monitor:
         t = self.sim_time()
         goal = self.sc.agent.route[-1].pos
         dist = f"{math.dist(agent.pos, goal):6.1f} m" if agent else "     ? m"
-        bridge = "?"
+        bridge = "?" if self.full_view else "n/a"
         if all(n in self.poses for n in self.names):
             pos = np.array([self.poses[n].pos for n in self.names])
             bridge = "ok" if bridge_holds(pos, np.array([n.r_max for n in self.sc.nodes])) \

@@ -50,14 +50,15 @@ class Transport:
     def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str | None,
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
                  express: bool = False, mode: str = "peer", grid: CellGrid | None = None,
-                 every_pose: bool = False, pose_to_all: bool = False) -> None:
+                 every_pose: bool = False, pose_to_all: bool = False,
+                 observer: bool = False) -> None:
         """`express`: send each message at once, unbatched, and never drop it for congestion
         (virtual time: every window waits for every message it counts, so a message dropped
         by a congested queue, as happened beside CPU-bound processes, stalls the run).
         `grid`: neighbour-only traffic (cells.py); None: every message to every process.
         `every_pose`: hear every node's pose whatever the cells (the base, an observer);
         `pose_to_all`: this node's poses go to every node (the agent's `done_at` ends the
-        run everywhere)."""
+        run everywhere); `observer`: not a node, hears the broadcasts (bus.subscriptions)."""
         self.keys = Keys(run_id)
         self.prefix = self.keys.prefix
         self.name = name
@@ -70,6 +71,7 @@ class Transport:
         self.scope = Scope(grid) if grid is not None else None
         self.every_pose = every_pose
         self.pose_to_all = pose_to_all
+        self.observer = observer
         self._cell_subs: dict[Cell, Any] = {}
         self._cell_pubs: dict[tuple[Cell, str], Any] = {}  # the current cell's only
         self._to_pubs: dict[str, Any] = {}
@@ -85,7 +87,7 @@ class Transport:
                                         congestion_control=congestion, express=self._express)
         self._congestion = congestion
         for expr in subscriptions(self.keys, self.name, scoped=self.scope is not None,
-                                  every_pose=self.every_pose):
+                                  every_pose=self.every_pose, observer=self.observer):
             self._keep.append(s.declare_subscriber(expr, self._on_sample))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
         self._keep.append(s.declare_subscriber(self.keys.start(), self._on_start))
