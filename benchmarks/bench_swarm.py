@@ -55,13 +55,13 @@ route = [{{ goal = [{agent_x}, 1000.0] }}]
 """
 
 
-def field_scenario(tmp: Path, n: int, duration: float) -> Path:
-    """N antennas in a line 9 m apart (the paper's random start does not chain 50), the robot
-    at its far end heading away: every link is busy and the chain stretches."""
-    positions = [[9.0 * (i + 1), 0.0] for i in range(n)]
+def field_scenario(tmp: Path, n: int, duration: float, spacing: float = 9.0) -> Path:
+    """N antennas in a line `spacing` m apart (the paper's random start does not chain 50),
+    the robot at its far end heading away: every link is busy and the chain stretches."""
+    positions = [[spacing * (i + 1), 0.0] for i in range(n)]
     path = tmp / f"bench-{n}.toml"
     path.write_text(FIELD.format(n=n, duration=duration, positions=positions,
-                                 agent_x=9.0 * (n + 1)))
+                                 agent_x=spacing * (n + 1)))
     return path
 
 

@@ -38,7 +38,7 @@ GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
 @dataclass
 class Child:
     name: str
-    proc: subprocess.Popen[bytes]
+    proc: Any  # subprocess.Popen, or a node forked by the zygote (zygote.ForkedProc)
     lost_reported: bool = False
 
 
@@ -80,12 +80,15 @@ class Launcher:
         self.extra_groups: set[int] = set()  # process groups of restarts that needed one
         self.sampler: ResourceSampler | None = None  # /proc of the children, once a wall s
         self.router: Child | None = None  # --topology router: our Zenoh router process
+        self.zygote: Any = None  # --spawn zygote: the fork server (zygote.ZygoteHost)
+        self.zygote_child: Child | None = None
 
-    def _argv(self, name: str, t0: float) -> list[str]:
+    def _argv(self, name: str, t0: float, parent: int | None = None) -> list[str]:
+        """A node's command line; `parent`: the PID it must die with (default: this one)."""
         argv = [sys.executable, "-m", module_of(name), "--scenario", self.sc.source,
                 "--run-id", self.run_id, "--run-dir", str(self.out),
                 *(["--await-start"] if math.isnan(t0) else ["--t0", repr(t0)]),
-                "--parent-pid", str(os.getpid()),
+                "--parent-pid", str(parent or os.getpid()),
                 "--startup-timeout", repr(self.startup_timeout), *node_argv(self.opts)]
         if name == "base" and self.opts.topology == "mesh":
             argv += ["--listen", self.hub]
@@ -108,20 +111,33 @@ class Launcher:
         if self.opts.nemesis is not None:  # the drawn schedule, also in run.json "faults"
             for f in self.plan.faults:
                 print(f"launch: fault {f.spec()}", file=sys.stderr)
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # One BLAS thread: the nodes' algebra is 2 x 2 (more threads cost memory and CPU),
+        # and the zygote must not hold threads when it forks.
+        env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1",
+                   OMP_NUM_THREADS="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
         if self.opts.topology == "router":
             self._start_router(env)
+        if self.opts.spawn == "zygote":
+            self._start_zygote(env)
         for spec in self.sc.nodes:
-            with (self.out / "nodes" / f"{spec.name}.stderr").open("wb") as err:
-                proc = subprocess.Popen(
-                    self._argv(spec.name, self.t0_wall), stdin=subprocess.DEVNULL,
-                    stdout=err, stderr=subprocess.STDOUT, env=env,
-                    process_group=0 if self.pgid is None else self.pgid)
+            stderr = self.out / "nodes" / f"{spec.name}.stderr"
+            if self.zygote is not None:
+                argv = self._argv(spec.name, self.t0_wall, parent=self.zygote.pid)
+                proc: Any = self.zygote.spawn(spec.name, module_of(spec.name), argv[3:],
+                                              str(stderr), self.pgid or 0)
+            else:
+                with stderr.open("wb") as err:
+                    proc = subprocess.Popen(
+                        self._argv(spec.name, self.t0_wall), stdin=subprocess.DEVNULL,
+                        stdout=err, stderr=subprocess.STDOUT, env=env,
+                        process_group=0 if self.pgid is None else self.pgid)
             if self.pgid is None:
                 self.pgid = proc.pid
             self.children.append(Child(spec.name, proc))
             self._write_pids()
+        if self.zygote is not None:
+            self.zygote.close()  # no more forks (a restart execs its node afresh)
         realtime = self.opts.clock == "realtime"
         self.sampler = ResourceSampler(
             self.out / RESOURCES_CSV,
@@ -175,6 +191,18 @@ class Launcher:
             mon.tr.publish_start(self._start_payload)
             self._announced = now
 
+    def _start_zygote(self, env: dict[str, str]) -> None:
+        """The fork server (zygote.py) in the swarm's process group: it imports the node
+        stack once and forks every node from it."""
+        from manet_mesh.swarm.zygote import ZygoteHost
+
+        self.zygote = ZygoteHost(env, self.out / "zygote.stderr",
+                                 process_group=self.pgid or 0, timeout=self.startup_timeout)
+        if self.pgid is None:
+            self.pgid = self.zygote.pid
+        self.zygote_child = Child("zygote", self.zygote.proc)
+        self._write_pids()
+
     def _start_router(self, env: dict[str, str]) -> None:
         """The router leads the process group; the nodes start once it listens (a client
         session fails at open when its router does not answer)."""
@@ -198,7 +226,8 @@ class Launcher:
 
     def _all(self) -> list[Child]:
         """Every child: the router (if any), then the nodes' processes."""
-        return ([self.router] if self.router is not None else []) + self.children
+        helpers = [c for c in (self.router, self.zygote_child) if c is not None]
+        return helpers + self.children
 
     def sample(self) -> None:
         """CPU and RSS of every node process into OUT/resources.csv, about once a wall
@@ -349,6 +378,8 @@ class Launcher:
             c.proc.wait()
         if self.router is not None:
             self.router.lost_reported = True  # stopped by us: not a loss
+        if self.zygote is not None:  # its reader has seen every report by now
+            self.zygote.wait_until(lambda: self.zygote.gone, GRACE)
         self.poll()
 
     @staticmethod

@@ -142,6 +142,10 @@ class RunOptions:
         "under spatial cell keys, unicast election messages under the addressee's key), or "
         "every message (lockstep and virtual time always send everything: their barriers "
         "count every message)", choices=("neighbours", "everyone"), clocks=("realtime",)))
+    spawn: Literal["zygote", "exec"] = opt("zygote", Spec(
+        "how node processes start: forked from one process that imported the node stack "
+        "once (zygote: ~0.75 s of CPU less per node), or each its own Python (exec)",
+        choices=("zygote", "exec"), scope=("launch",)))
     progress: Progress = opt("auto", Spec(
         "live progress: a bar, one line every few seconds, or none; auto = bar on a "
         "terminal, lines otherwise", choices=("auto", "bar", "lines", "none"),
