@@ -64,8 +64,12 @@ def _child(req: dict[str, Any]) -> None:
         sys.argv = [req["module"], *req["argv"]]
         runpy.run_module(req["module"], run_name="__main__", alter_sys=True)
         code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except SystemExit as exc:  # as the interpreter would: a message goes to stderr, code 1
+        if exc.code is None or isinstance(exc.code, int):
+            code = exc.code or 0
+        else:
+            print(exc.code, file=sys.stderr)
+            code = 1
     except BaseException:  # the node's own crash: its traceback goes to its stderr file
         import traceback
 
