@@ -1,6 +1,7 @@
 """The swarm as processes: lockstep rate, pose latency vs bare Zenoh, RSS, real-time capacity.
 
     python -m benchmarks.bench_swarm [--sizes 7,10,20,50] [--rt-sizes 10,20,30,40]
+        [--topology mesh|router] [--traffic neighbours|everyone] [--spacing M]
 
 Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
@@ -85,11 +86,12 @@ def lockstep_rate(n: int, steps: int, chain: str) -> float:
         return len(log.leaf("state")) / ((log.last_wall_ns - log.first_wall_ns) / 1e9)
 
 
-def realtime_stats(n: int, duration: float, chain: str) -> dict[str, float]:
+def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
+                   traffic: str = "neighbours", spacing: float = 9.0) -> dict[str, float]:
     """Missed deadlines, pose latency and RSS of one real-time run (speed 1)."""
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        sc = load_scenario(field_scenario(tmp, n, duration))
+        sc = load_scenario(field_scenario(tmp, n, duration, spacing))
         rss: list[float] = []
 
         def sample_rss() -> None:
@@ -112,7 +114,8 @@ def realtime_stats(n: int, duration: float, chain: str) -> dict[str, float]:
         th = threading.Thread(target=sample_rss, daemon=True)
         th.start()
         status, _ = run_launch(plan_launch(sc, {"clock": "realtime", "chain": chain,
-                                                      "progress": "none"}), tmp / "run")
+                                                "topology": topology, "traffic": traffic,
+                                                "progress": "none"}), tmp / "run")
         th.join(timeout=5)
         missed = total = 0
         tx: dict[tuple[str, int], float] = {}
@@ -184,9 +187,16 @@ def main() -> None:
     ap.add_argument("--rt-duration", type=float, default=20.0)
     ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
                     help="chain owner of the runs (the launcher's default: election)")
+    ap.add_argument("--topology", choices=("mesh", "router"), default="mesh",
+                    help="Zenoh topology of the real-time runs")
+    ap.add_argument("--traffic", choices=("neighbours", "everyone"), default="neighbours",
+                    help="real time: neighbour-only traffic or full fan-out")
+    ap.add_argument("--spacing", type=float, default=9.0,
+                    help="distance between neighbouring antennas of the line [m]")
     ap.add_argument("--json", metavar="PATH", help="also write the figures here")
     a = ap.parse_args()
-    figures: dict[str, float | int | str] = {"chain": a.chain}
+    figures: dict[str, float | int | str] = {"chain": a.chain, "topology": a.topology,
+                                             "traffic": a.traffic, "spacing_m": a.spacing}
     print(f"chain owner: {a.chain}", flush=True)
     for n in (int(x) for x in a.sizes.split(",") if x):
         try:
@@ -202,7 +212,7 @@ def main() -> None:
           flush=True)
     figures["bare_zenoh_p50_ms"], figures["bare_zenoh_p99_ms"] = p50, p99
     for n in (int(x) for x in a.rt_sizes.split(",") if x):
-        st = realtime_stats(n, a.rt_duration, a.chain)
+        st = realtime_stats(n, a.rt_duration, a.chain, a.topology, a.traffic, a.spacing)
         for key, value in st.items():
             figures[f"realtime_n{n}_{key}"] = value
         print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
