@@ -7,8 +7,13 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
   (process start-up excluded), open field, N antennas.
 - pose latency: wall time from a node's tx record to each receiver's rx record for the same
-  (src, seq) in a real-time run (Zenoh + callback queue + loop pick-up), next to a bare Zenoh
-  pub/sub between two processes at the same rate and size.
+  (src, seq) in a real-time run (Zenoh + callback queue + loop pick-up), next to bare Zenoh
+  processes of the same shape run right after it (benchmarks/bare_zenoh.py: the same process
+  count, topology, cells, message size and rate), and the ratio; also a bare pub/sub between
+  two idle processes.
+- JSON keys (--json): `realtime_missed_fraction_<P>`, `pose_latency_p50_ms_<P>`,
+  `bare_latency_p50_ms_<P>`, `rss_mb_median_<P>` (P processes), `lockstep_<chain>_steps_per_s_<N>`
+  (N antennas), ...
 - RSS: VmRSS of every node process, read from /proc mid-run.
 - real-time capacity: fraction of missed deadlines (a step started > T/2 late) at T = 0.3 s.
 """
@@ -26,11 +31,14 @@ import threading
 import time
 from pathlib import Path
 
+from benchmarks.bare_zenoh import bare_latencies
 from benchmarks.figures import write_json
+from manet_mesh.initial import initial_positions
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
 from manet_mesh.swarm.launcher import run_launch
-from manet_mesh.swarm.plan import plan_launch
+from manet_mesh.swarm.options import resolve
+from manet_mesh.swarm.plan import plan_launch, traffic_grid
 
 FIELD = """name = "bench-{n}"
 seed = 3
@@ -118,6 +126,7 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                                                 "progress": "none"}), tmp / "run")
         th.join(timeout=5)
         missed = total = 0
+        sizes: list[int] = []
         tx: dict[tuple[str, int], float] = {}
         rx: list[tuple[str, int, float]] = []
         for path in (tmp / "run" / "nodes").glob("*.mcap"):
@@ -128,11 +137,20 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
             for r in log.leaf("tx"):
                 if r["type"] == "pose":
                     tx[(log.name, r["seq"])] = r["wall"]
+                    sizes.append(int(r["bytes"]))
             rx.extend((r["src"], r["seq"], r["wall"]) for r in log.leaf("rx"))
         lat = [(w - tx[(s, q)]) * 1e3 for s, q, w in rx if (s, q) in tx]
+        # the baseline right after, same shape: processes, topology, cells, size, rate
+        opts = resolve({"clock": "realtime", "traffic": traffic})
+        bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
+                              topology=topology, period=sc.T, duration=min(duration, 20.0),
+                              size=round(statistics.mean(sizes)) if sizes else 150)
+        b50, b99 = percentile(bare, 0.5), percentile(bare, 0.99)
+        p50, p99 = percentile(lat, 0.5), percentile(lat, 0.99)
         return {"status": status, "missed_pct": 100.0 * missed / max(1, total),
-                "steps": total, "lat_p50_ms": percentile(lat, 0.5),
-                "lat_p99_ms": percentile(lat, 0.99),
+                "steps": total, "lat_p50_ms": p50, "lat_p99_ms": p99,
+                "bare_p50_ms": b50, "bare_p99_ms": b99, "ratio_p50": p50 / b50,
+                "ratio_p99": p99 / b99,
                 "rss_mb_median": statistics.median(rss) if rss else math.nan}
 
 
@@ -203,10 +221,10 @@ def main() -> None:
             rate = lockstep_rate(n, a.steps, a.chain)
         except RuntimeError as exc:  # a failed size is a result too: report it, go on
             print(f"lockstep  {n:3d} antennas: FAILED: {exc}", flush=True)
-            figures[f"lockstep_n{n}_steps_per_s"] = float("nan")
+            figures[f"lockstep_{a.chain}_steps_per_s_{n}"] = float("nan")
             continue
         print(f"lockstep  {n:3d} antennas: {rate:7.1f} steps/s", flush=True)
-        figures[f"lockstep_n{n}_steps_per_s"] = rate
+        figures[f"lockstep_{a.chain}_steps_per_s_{n}"] = rate  # n antennas
     p50, p99 = bare_zenoh_latency()
     print(f"bare zenoh pub/sub, 2 processes: one-way p50 {p50:.2f} ms  p99 {p99:.2f} ms",
           flush=True)
@@ -214,10 +232,19 @@ def main() -> None:
     for n in (int(x) for x in a.rt_sizes.split(",") if x):
         st = realtime_stats(n, a.rt_duration, a.chain, a.topology, a.traffic, a.spacing)
         for key, value in st.items():
-            figures[f"realtime_n{n}_{key}"] = value
+            figures[f"realtime_{key}_{n + 2}"] = value  # n + 2 processes
+        procs = n + 2
+        figures[f"realtime_missed_fraction_{procs}"] = st["missed_pct"] / 100.0
+        figures[f"pose_latency_p50_ms_{procs}"] = st["lat_p50_ms"]
+        figures[f"pose_latency_p99_ms_{procs}"] = st["lat_p99_ms"]
+        figures[f"bare_latency_p50_ms_{procs}"] = st["bare_p50_ms"]
+        figures[f"bare_latency_p99_ms_{procs}"] = st["bare_p99_ms"]
+        figures[f"rss_mb_median_{procs}"] = st["rss_mb_median"]
         print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
               f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
-              f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms; RSS median "
+              f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (bare Zenoh, same "
+              f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
+              f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); RSS median "
               f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
     write_json(a.json, figures)
 

@@ -41,6 +41,7 @@ class EventKind(enum.StrEnum):
     AGENT_RESUMED = "agent_resumed"
     MALFORMED_MESSAGE = "malformed_message"
     MALFORMED_SUMMARY = "malformed_summary"
+    OUT_OF_RANGE_SUMMARY = "out_of_range_summary"
     INBOX_OVERFLOW = "inbox_overflow"
     PEER_LOST = "peer_lost"
     PEER_BYE = "peer_bye"
@@ -110,6 +111,10 @@ SPECS: Final[Mapping[EventKind, KindSpec]] = MappingProxyType({
                                src="str?", reason="str"),
     K.MALFORMED_SUMMARY: _spec("at the end of a node's run: `count` malformed messages dropped "
                                "in all (only the first ones are logged one by one)", count="int"),
+    K.OUT_OF_RANGE_SUMMARY: _spec(
+        "at the end of a real-time node's run with neighbour-only traffic: `count` poses "
+        "received from beyond radio range (a neighbouring cell's), which the link model "
+        "dropped and which are not logged one by one as rx records", count="int"),
     K.INBOX_OVERFLOW: _spec("the node loop was too slow: `count` inbound items were dropped",
                             count="int"),
     K.PEER_LOST: _spec("the liveliness token of `peer` (`incarnation`) vanished without a Bye: "

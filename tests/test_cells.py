@@ -189,12 +189,17 @@ def test_real_time_is_the_same_with_neighbour_only_traffic(tmp_path: Path) -> No
 
 def test_the_election_over_neighbour_only_traffic(tmp_path: Path) -> None:
     """Real time with the election over cells: chains committed and followed by every node,
-    no message dropped by a sequence filter or as garbage."""
+    no message dropped by a sequence filter or as garbage; receipts from beyond range are
+    counted at the end, not logged one by one."""
     sc = load_scenario("two-walls")
     sw = _run(sc, tmp_path, traffic="neighbours")
     assert chain_agreement(tmp_path / "nodes").ok
     assert len(_records(tmp_path, "base", "chain")) >= 2
+    counted = 0
     for name in sw.names:
-        kinds = {e["kind"] for e in read_node_log(tmp_path / "nodes" / f"{name}.mcap",
-                                                  []).events}
-        assert "malformed_message" not in kinds, name
+        events = read_node_log(tmp_path / "nodes" / f"{name}.mcap", []).events
+        assert "malformed_message" not in {e["kind"] for e in events}, name
+        counted += sum(int(e["fields"]["count"]) for e in events
+                       if e["kind"] == "out_of_range_summary")
+        assert all(r["reason"] != "out of range" for r in _records(tmp_path, name, "rx"))
+    assert counted > 0

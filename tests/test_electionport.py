@@ -204,7 +204,8 @@ def test_election_params_follow_the_documented_formulas(sc: Scenario) -> None:
                                                        "jitter": jitter}))
             assert virt.fresh == pytest.approx(3 * T + hop)
             assert rt.resend == pytest.approx(max(0.1, 2.5 * hop + 2 * PUMP_WAIT * speed))
-            assert rt.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop))
+            assert rt.round_timeout == pytest.approx(max(2.0, 3 * (3 * n + 1) * hop
+                                                         + (3 * n + 1) * pump))
 
 
 def test_an_empty_epoch_file_reads_as_no_epoch(sc: Scenario, tmp_path: Path) -> None:

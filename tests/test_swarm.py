@@ -12,7 +12,7 @@ from manet_mesh.runlog.merge import merge_run
 from manet_mesh.runlog.reader import read_run
 from manet_mesh.scenario import load_scenario
 from manet_mesh.sim import simulate
-from manet_mesh.swarm.launcher import run_launch
+from manet_mesh.swarm.launcher import HELPERS, run_launch
 from manet_mesh.swarm.plan import plan_launch
 from tests.procs import alive
 
@@ -90,7 +90,7 @@ def test_lockstep_election_equals_the_supervisor_step_for_step(tmp_path: Path,
 def test_every_process_is_gone_after_the_run(lockstep_two_walls: tuple[Path, int]) -> None:
     out, _ = lockstep_two_walls
     pids = json.loads((out / "pids.json").read_text())
-    assert len(pids) == 9
+    assert len([n for n in pids if n not in HELPERS]) == 9 and "zygote" in pids
     assert not [name for name, pid in pids.items() if alive(pid)]
 
 

@@ -21,6 +21,7 @@ import pytest
 
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.runlog.reader import read_run
+from manet_mesh.swarm.launcher import HELPERS
 from tests.deadlines import scaled, wait_for
 
 pytestmark = pytest.mark.slow  # starts the swarm: node processes over Zenoh
@@ -51,9 +52,11 @@ def alive(pid: int) -> bool:
         return False
 
 
-def pids_of(out: Path) -> dict[str, int]:
+def pids_of(out: Path, helpers: bool = False) -> dict[str, int]:
+    """The node processes of pids.json (with the router and the zygote if `helpers`)."""
     try:
-        return {k: int(v) for k, v in json.loads((out / "pids.json").read_text()).items()}
+        return {k: int(v) for k, v in json.loads((out / "pids.json").read_text()).items()
+                if helpers or k not in HELPERS}
     except (FileNotFoundError, json.JSONDecodeError):
         return {}
 
@@ -105,7 +108,7 @@ def test_sigkill_of_an_antenna_is_survived(tmp_path: Path) -> None:
     assert not np.isnan(np.delete(run.pos[-1], k4, axis=0)).any()  # the others went on
     last_chain = run.chains[-1]
     assert "antenna-4" not in last_chain["order"]
-    assert not [n for n, p in pids_of(tmp_path).items() if alive(p)]
+    assert not [n for n, p in pids_of(tmp_path, helpers=True).items() if alive(p)]
 
 
 def test_ctrl_c_stops_every_node(tmp_path: Path) -> None:
@@ -115,7 +118,7 @@ def test_ctrl_c_stops_every_node(tmp_path: Path) -> None:
         os.kill(proc.pid, signal.SIGINT)
         proc.communicate(timeout=scaled(60))
         assert proc.returncode == 130
-        pids = pids_of(tmp_path)
+        pids = pids_of(tmp_path, helpers=True)
         wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
     assert (tmp_path / "run.mcap").exists()  # what ran until Ctrl-C is merged and kept
 
@@ -123,7 +126,7 @@ def test_ctrl_c_stops_every_node(tmp_path: Path) -> None:
 def test_nodes_exit_when_the_launcher_is_killed(tmp_path: Path) -> None:
     with launched(tmp_path, "--clock", "realtime", "--speed", "4") as proc:
         wait_for(lambda: len(pids_of(tmp_path)) == 9, 60, "all node PIDs")
-        pids = pids_of(tmp_path)
+        pids = pids_of(tmp_path, helpers=True)
         wait_for(lambda: all(alive(p) for p in pids.values()), 30, "nodes running")
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=scaled(10))
@@ -139,7 +142,7 @@ def test_sigterm_to_the_launcher_stops_the_run(tmp_path: Path, sig: signal.Signa
         os.kill(proc.pid, sig)
         proc.communicate(timeout=scaled(60))
         assert proc.returncode != 0
-        pids = pids_of(tmp_path)
+        pids = pids_of(tmp_path, helpers=True)
         wait_for(lambda: not any(alive(p) for p in pids.values()), 10, "nodes to exit")
 
 
@@ -151,7 +154,7 @@ def test_scheduled_kill_and_pause_in_real_time(tmp_path: Path) -> None:
                   "--pause", "antenna-2@16+12") as proc:
         out, _ = proc.communicate(timeout=scaled(300))
         assert_run_ended(tmp_path, proc.returncode, out.decode(errors="replace"), GOAL)
-    assert not [n for n, p in pids_of(tmp_path).items() if alive(p)]
+    assert not [n for n, p in pids_of(tmp_path, helpers=True).items() if alive(p)]
     run = read_run(tmp_path)
     faults = [(e["node"], e["kind"], float(e["t"])) for e in run.events
               if e["kind"] in ("fault_injected", "fault_ended")]

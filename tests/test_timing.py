@@ -297,5 +297,6 @@ def test_realtime_launch_with_50_ms_latency(tmp_path: Path,
     assert data["deadline_miss_fraction"] is not None
     assert data["cpu_percent_mean"] > 0 and data["rss_mb_max"] > 10
     nodes = {r["node"] for r in csv.DictReader((out / RESOURCES_CSV).open())}
-    assert nodes == {"launcher", "base", "agent", *(f"antenna-{i}" for i in range(1, 8))}
+    assert nodes == {"launcher", "zygote", "base", "agent",
+                     *(f"antenna-{i}" for i in range(1, 8))}
     assert main(["timing", str(out), "--no-plot"]) == 0

@@ -10,7 +10,6 @@ The launched cases (slow) run real processes over Zenoh, once beside CPU-bound p
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 import signal
 import subprocess
@@ -287,4 +286,4 @@ def test_launched_virtual_run_equals_one_process_even_under_load(tmp_path: Path)
     for pid in pids:  # every node process is gone
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
-    assert math.isfinite(len(pids)) and len(pids) == 9
+    assert len(pids) == 9 + 1  # the nodes and the zygote

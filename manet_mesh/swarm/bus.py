@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import hashlib
 import queue
-from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, NamedTuple, Protocol
 
 
-@dataclass(frozen=True)
-class Inbound:
-    """One item handed from the transport's receive side to the node loop."""
+class Inbound(NamedTuple):
+    """One item handed from the transport's receive side to the node loop (a NamedTuple:
+    one is made per received message, in Zenoh's callback)."""
 
     kind: Literal["msg", "elect", "alive", "gone", "grant", "done", "start"]
     key: str
@@ -51,6 +50,7 @@ class Keys:
     def __init__(self, run_id: str) -> None:
         self.prefix = run_prefix(run_id)
         self._senders: dict[str, str | None] = {}  # a key per node and channel: small
+        self._paths: dict[str, str] = {}
 
     def msg(self, name: str) -> str:
         return f"{self.prefix}/msg/{name}"
@@ -103,6 +103,16 @@ class Keys:
         return None
 
     def path_of(self, key: str) -> str:
+        try:
+            return self._paths[key]
+        except KeyError:
+            pass
+        path = self._path_of(key)
+        if len(self._paths) < 4096:  # keys from outside the run must not grow it forever
+            self._paths[key] = path
+        return path
+
+    def _path_of(self, key: str) -> str:
         """Which of a node's subscriptions carries `key`: "msg", "elect", "cell/pose",
         "cell/elect", "to" or "all/pose".  Zenoh keeps each subscriber's samples in order but
         not the samples of two subscribers of one session (measured: 20,000 puts alternating

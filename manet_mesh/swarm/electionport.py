@@ -115,7 +115,8 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
                 else max(0.1, 2.5 * hop + pump)),
         # a round is 3n + 1 hops; each costs its link delay and, off lockstep, at least the
         # two ends' pump allowance (98 antennas in real time took > 2 s with T_c = 0)
-        round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop + (3 * n + 1) * pump),
+        round_timeout=max(2.0, 3.0 * (3 * n + 1) * hop
+                          + (0.0 if lockstep else (3 * n + 1) * pump)),
         gossip_period=1.0,
         # only real time has delays the link model does not know (the host's)
         measured_timers=options.clock == "realtime")

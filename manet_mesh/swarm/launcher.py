@@ -33,6 +33,7 @@ from manet_mesh.swarm.resources import RESOURCES_CSV, ResourceSampler
 from manet_mesh.swarm.restart import Restart, RestartSchedule
 
 GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
+HELPERS = ("router", "zygote")  # pids.json names of processes that are not nodes
 
 
 @dataclass

@@ -52,6 +52,7 @@ from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
 STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
 REJOIN_WAIT = 10.0  # a restarted node waits at most this long to hear the mesh [wall s]
+DRAIN_BATCH = 256  # real time: items handled at one wake before the loop looks again [1]
 
 
 @dataclass(frozen=True)
@@ -123,6 +124,10 @@ class NodeProcess:
         self.is_base = self.index == 0
         self.faults = cfg.faults
         self.link = link_model(sc, self.opts, self.faults)
+        # neighbour-only traffic: receipts from beyond range are counted, not logged (most of
+        # them never arrive at all; the few from the neighbouring cells cost a record each)
+        self.scoped = traffic_grid(sc, self.opts) is not None
+        self.out_of_range = 0  # [1]
         # the base records the link faults' windows (nobody else carries them out: every
         # receiver's link model applies them by t_send), at their exact times
         self.link_events = link_boundaries(self.faults) if self.is_base else []
@@ -362,6 +367,9 @@ class NodeProcess:
                                   t_send=pose.t_send)
         why = "in range" if delay is not None else self.link.why_not(
             pose.src, self.cfg.name, pose.pos, (x, y), pose.t_send)
+        if self.scoped and why == "out of range":
+            self.out_of_range += 1
+            return
         self.log.rx(self.node_t(), pose.src, "pose", pose.seq, pose.t_send,
                     delay is not None, why, delay)
         if delay is None:
@@ -438,6 +446,14 @@ class NodeProcess:
                 self._check_parent()
                 continue
             self.handle(item)
+            if not self.lockstep and done is None:
+                # real time: what arrived meanwhile in one go, then the election once (a
+                # wake per message, each with its election pass, cost more than the message)
+                for _ in range(DRAIN_BATCH):
+                    try:
+                        self.handle(self.tr.inbox.get_nowait())
+                    except queue.Empty:
+                        break
             if self.wall.monotonic() >= until_wall:
                 return
 
@@ -658,6 +674,10 @@ class NodeProcess:
         if self.rejects:
             self.log.event(self.node_t(), self.cfg.name, "malformed_summary",
                            f"{self.rejects} malformed messages dropped", count=self.rejects)
+        if self.out_of_range:
+            self.log.event(self.node_t(), self.cfg.name, "out_of_range_summary",
+                           f"{self.out_of_range} poses from beyond radio range (not logged "
+                           "one by one)", count=self.out_of_range)
         if self.tr.dropped:
             self.log.event(self.node_t(), self.cfg.name, "inbox_overflow",
                            f"{self.tr.dropped} inbound items dropped: loop too slow",
@@ -668,12 +688,15 @@ def main(cfg: NodeConfig) -> int:
     """Run one node to the end of the run; 0 on a clean end, 1 on a timeout.
 
     With MANET_MESH_PROFILE=DIR in the environment, the node runs under cProfile and
-    writes DIR/<name>.prof (a development aid: `python -m pstats DIR/antenna-3.prof`)."""
+    writes DIR/<name>.prof (a development aid: `python -m pstats DIR/antenna-3.prof`), timed
+    by this process's CPU time (waits cost nothing, a busy neighbour does not inflate it);
+    MANET_MESH_PROFILE_NODES=a,b limits it to those nodes."""
     prof_dir = os.environ.get("MANET_MESH_PROFILE")
-    if prof_dir:
+    only = os.environ.get("MANET_MESH_PROFILE_NODES")
+    if prof_dir and (not only or cfg.name in only.split(",")):
         import cProfile
 
-        with cProfile.Profile() as prof:
+        with cProfile.Profile(time.process_time) as prof:
             try:
                 return _main(cfg)
             finally:

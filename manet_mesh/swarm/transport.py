@@ -125,10 +125,10 @@ class Transport:
 
 
     def _on_grant(self, sample: Any) -> None:
-        self._push(Inbound("grant", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+        self._push(Inbound("grant", str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_start(self, sample: Any) -> None:
-        self._push(Inbound("start", str(sample.key_expr), bytes(sample.payload.to_bytes())))
+        self._push(Inbound("start", str(sample.key_expr), sample.payload.to_bytes()))
 
     def publish_start(self, payload: bytes) -> None:
         """The launcher: announce sim t = 0 (startmsg.py) to every node."""
@@ -137,7 +137,7 @@ class Transport:
     def _on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
         self._push(Inbound("elect" if self.keys.channel_of(key) == "elect" else "msg", key,
-                           bytes(sample.payload.to_bytes())))
+                           sample.payload.to_bytes()))
 
     def _on_alive(self, sample: Any) -> None:
         gone = sample.kind == zenoh.SampleKind.DELETE

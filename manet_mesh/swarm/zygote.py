@@ -14,9 +14,10 @@ Protocol (JSON lines; the launcher's `ZygoteHost` speaks it):
 - stdout: {"ready": pid} once imported; {"spawned": name, "pid": int} per fork (or
   {"failed": name, "error": str}); {"exit": pid, "status": int} when a child ends (status as
   subprocess's returncode: the exit code, or -N after signal N).
-The zygote stops taking requests when stdin closes or on SIGTERM (the launcher's stop sends
-it to the whole group) and exits once every child has been reaped and reported;
-PR_SET_PDEATHSIG ends it with the launcher, and its children with it.
+The zygote stops taking requests when stdin closes or on SIGTERM, which it passes on to its
+children (the launcher's stop sends it to the whole group anyway; when the launcher dies,
+PR_SET_PDEATHSIG sends it to the zygote, and this is how it reaches the nodes), and exits
+once every child has been reaped and reported.
 """
 
 from __future__ import annotations
@@ -110,6 +111,9 @@ def serve(inp: TextIO, out: TextIO) -> int:
     def on_term(signum: int, frame: Any) -> None:
         nonlocal open_input  # stop taking requests; end once every child has been reaped
         open_input = False
+        for pid in list(children):  # its own children, by PID: they end cleanly too (the
+            with contextlib.suppress(ProcessLookupError):  # launcher's death reaches them
+                os.kill(pid, signal.SIGTERM)  # only this way: PDEATHSIG is the zygote's)
 
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, on_term)
