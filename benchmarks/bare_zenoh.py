@@ -43,7 +43,7 @@ with zenoh.open(c) as s:
         time.sleep(0.01)  # the agreed start (a benchmark's clock, not synchronisation)
     k = 0
     while True:
-        due = a["start"] + k * a["period"]
+        due = a["start"] + a["phase"] + k * a["period"]
         if due > a["start"] + a["duration"]:
             break
         time.sleep(max(0.0, due - time.time()))  # publication rate under test
@@ -57,8 +57,11 @@ with lock:
 
 def bare_latencies(positions: Sequence[tuple[float, float]], grid: CellGrid | None, *,
                    topology: str, period: float, size: int, duration: float,
+                   phases: Sequence[float] | None = None,
                    warmup: float = 0.2) -> list[float]:
-    """One-way latencies [ms] of every delivered message, `len(positions)` processes."""
+    """One-way latencies [ms] of every delivered message, `len(positions)` processes;
+    process i publishes at start + phases[i] + k period [s] (the swarm's nodes step at
+    their own phase, clocks.step_phase; all at once would measure bursts instead)."""
     from manet_mesh.swarm.launcher import free_port
     from manet_mesh.swarm.router import wait_until_listening
 
@@ -92,6 +95,7 @@ def bare_latencies(positions: Sequence[tuple[float, float]], grid: CellGrid | No
                     "publish": f"bare/{cell[0]}/{cell[1]}/{i}",
                     "subscribe": [f"bare/{c[0]}/{c[1]}/*" for c in block],
                     "size": size, "period": period, "duration": duration, "start": start,
+                    "phase": phases[i] if phases is not None else 0.0,
                     "warmup": warmup}
             p = subprocess.Popen([sys.executable, "-c", BARE, json.dumps(args)],
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,

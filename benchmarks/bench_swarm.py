@@ -36,6 +36,7 @@ from benchmarks.figures import write_json
 from manet_mesh.initial import initial_positions
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
+from manet_mesh.swarm.clocks import step_phase
 from manet_mesh.swarm.launcher import run_launch
 from manet_mesh.swarm.options import resolve
 from manet_mesh.swarm.plan import plan_launch, traffic_grid
@@ -144,6 +145,7 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
         opts = resolve({"clock": "realtime", "traffic": traffic})
         bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
                               topology=topology, period=sc.T, duration=min(duration, 20.0),
+                              phases=[step_phase(n.name, sc.T) for n in sc.nodes],
                               size=round(statistics.mean(sizes)) if sizes else 150)
         b50, b99 = percentile(bare, 0.5), percentile(bare, 0.99)
         p50, p99 = percentile(lat, 0.5), percentile(lat, 0.99)
