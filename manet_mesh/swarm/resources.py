@@ -4,7 +4,9 @@ The launcher samples each node process it started about once a wall second (and 
 `launcher`); `sim --clock virtual` samples its own process at the start and the end of the
 run (`process_usage`).  Only processes this program started are read, and only while they are
 its unreaped children (Popen.returncode is None): a zombie keeps its PID until it is reaped,
-so a PID read here can never be another program's.
+so a PID read here can never be another program's.  A node forked by the zygote is the
+zygote's child: it reaps it and reports the end at once (zygote.py), so the window in which
+its PID could be read after the reaping is the report's few milliseconds.
 
 Linux /proc (proc(5)):
 - /proc/<pid>/stat, fields 14 and 15 (utime, stime) in clock ticks (os.sysconf
