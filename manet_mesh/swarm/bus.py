@@ -20,7 +20,11 @@ from __future__ import annotations
 
 import hashlib
 import queue
-from typing import Literal, NamedTuple, Protocol
+from collections.abc import Callable
+from typing import Literal, NamedTuple, Protocol, TypeVar
+
+T = TypeVar("T")
+MEMO_KEYS = 4096  # keys remembered per cache [1]
 
 
 class Inbound(NamedTuple):
@@ -42,6 +46,19 @@ def run_prefix(run_id: str) -> str:
     if not run_id or "/" in run_id or "*" in run_id or "$" in run_id:
         raise ValueError(f"run id {run_id!r}: expected a non-empty key chunk without / * $")
     return f"manet/{run_id}"
+
+
+def _memo(cache: dict[str, T], key: str, compute: Callable[[str], T]) -> T:
+    """`compute(key)`, remembered: a node sees a few keys per peer, at every message; keys
+    from outside the run must not grow the cache forever (at most MEMO_KEYS)."""
+    try:
+        return cache[key]
+    except KeyError:
+        pass
+    value = compute(key)
+    if len(cache) < MEMO_KEYS:
+        cache[key] = value
+    return value
 
 
 class Keys:
@@ -81,14 +98,7 @@ class Keys:
 
     def sender_of(self, key: str) -> str | None:
         """Node name from a msg or elect key, None when the key is not one of this run."""
-        try:
-            return self._senders[key]
-        except KeyError:
-            pass
-        name = self._sender_of(key)
-        if len(self._senders) < 4096:  # keys from outside the run must not grow it forever
-            self._senders[key] = name
-        return name
+        return _memo(self._senders, key, self._sender_of)
 
     def _sender_of(self, key: str) -> str | None:
         for head in (f"{self.prefix}/msg/", f"{self.prefix}/elect/"):
@@ -103,14 +113,8 @@ class Keys:
         return None
 
     def path_of(self, key: str) -> str:
-        try:
-            return self._paths[key]
-        except KeyError:
-            pass
-        path = self._path_of(key)
-        if len(self._paths) < 4096:  # keys from outside the run must not grow it forever
-            self._paths[key] = path
-        return path
+        """The subscription path of `key` (see _path_of)."""
+        return _memo(self._paths, key, self._path_of)
 
     def _path_of(self, key: str) -> str:
         """Which of a node's subscriptions carries `key`: "msg", "elect", "cell/pose",
