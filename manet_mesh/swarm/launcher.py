@@ -176,7 +176,6 @@ class Launcher:
         self.t0_wall = time.time() + margin(len(names))
         self._write_run_json()
         self._start_payload = encode_start(self.t0_wall)
-        self._announced = -math.inf
         self.keep_announcing(mon)
         print(f"launch: every node ready {time.time() - self.started_wall:.1f} s after launch; "
               f"sim t = 0 in {self.t0_wall - time.time():.1f} s", file=sys.stderr)
@@ -186,7 +185,7 @@ class Launcher:
         from manet_mesh.swarm.startmsg import REPEAT
 
         now = time.time()
-        if getattr(self, "_start_payload", None) is None or now > self.t0_wall + REPEAT:
+        if self._start_payload is None or now > self.t0_wall + REPEAT:
             return
         if now - self._announced >= REPEAT:
             mon.tr.publish_start(self._start_payload)

@@ -74,7 +74,7 @@ class Transport:
         self.observer = observer
         self._cell_subs: dict[Cell, Any] = {}
         self._cell_pubs: dict[tuple[Cell, str], Any] = {}  # the current cell's only
-        self._to_pubs: dict[str, Any] = {}
+        self._to_pubs: dict[str, Any] = {}  # by key: unicast election, the agent's poses
         self._member = member  # declare a liveliness token (observers such as the launcher don't)
         self._express = express
 
@@ -122,7 +122,6 @@ class Transport:
             self.inbox.put_nowait(item)
         except queue.Full:
             self.dropped += 1
-
 
     def _on_grant(self, sample: Any) -> None:
         self._push(Inbound("grant", str(sample.key_expr), sample.payload.to_bytes()))
@@ -174,10 +173,7 @@ class Transport:
         if self.scope is None:
             self._elect_pub.put(payload)
         elif to is not None:
-            pub = self._to_pubs.get(to)
-            if pub is None:
-                pub = self._to_pubs[to] = self._declare_pub(self.keys.to(to, self.name))
-            pub.put(payload)
+            self._publisher(self.keys.to(to, self.name)).put(payload)
         else:
             self._cell_publisher("elect").put(payload)
 
