@@ -41,6 +41,7 @@ class EventKind(enum.StrEnum):
     AGENT_RESUMED = "agent_resumed"
     MALFORMED_MESSAGE = "malformed_message"
     MALFORMED_SUMMARY = "malformed_summary"
+    SUSPICIOUS_MESSAGE = "suspicious_message"
     OUT_OF_RANGE_SUMMARY = "out_of_range_summary"
     INBOX_OVERFLOW = "inbox_overflow"
     PEER_LOST = "peer_lost"
@@ -109,6 +110,10 @@ SPECS: Final[Mapping[EventKind, KindSpec]] = MappingProxyType({
     K.MALFORMED_MESSAGE: _spec("a received message was dropped as garbage or spoofed, for "
                                "`reason` (`src` absent when it named no sender)",
                                src="str?", reason="str"),
+    K.SUSPICIOUS_MESSAGE: _spec("a well-formed message was dropped because its sender cannot "
+                                "have sent it (a seq or position jump beyond its rate or speed, "
+                                "a t_send ahead of the clock; wire/plausible.py), for `reason`",
+                                src="str", reason="str", epoch="int?"),
     K.MALFORMED_SUMMARY: _spec("at the end of a node's run: `count` malformed messages dropped "
                                "in all (only the first ones are logged one by one)", count="int"),
     K.OUT_OF_RANGE_SUMMARY: _spec(

@@ -1,7 +1,7 @@
 """The election's wire codec: every message round-trips, every malformed buffer is a Reject.
 
 Round trips: hypothesis draws every field of every message kind (names of the roster,
-epochs up to 2**63 - 1, lengths from 0 to the largest float, an infinite Stretched distance,
+epochs and nonces up to 2**40 - 1 (seqs up to 2**63 - 1), lengths from 0 to the largest float, an infinite Stretched distance,
 lists from empty to MAX_LIST, Ack keys up to MAX_KEY characters), and the exact bounds are
 checked one by one.  Malformed: every field of every kind gets each wrong value of its kind
 (wrong type, NaN, infinity, out of bound, repeated names, too long) and the Reject must name
@@ -41,12 +41,13 @@ from manet_mesh.election.messages import (
     Stretched,
     Token,
 )
-from manet_mesh.wire import MAX_MESSAGE_BYTES, WIRE_VERSION, Reject
+from manet_mesh.wire import EPOCH_LIMIT, MAX_MESSAGE_BYTES, WIRE_VERSION, Reject
 
 ANTENNAS = tuple(f"antenna-{i}" for i in range(1, 9))
 SHORT = tuple(f"{i:02x}" for i in range(MAX_LIST + 1))  # enough distinct names for any list
 ROSTER = frozenset(("base", "agent", *ANTENNAS, *SHORT))
-MAX_INT = 2**63 - 1
+MAX_INT = 2**63 - 1  # seq
+MAX_EPOCH = EPOCH_LIMIT - 1  # epoch, nonce
 TINY = 5e-324  # the smallest positive float
 BIG = sys.float_info.max
 INF, NAN = math.inf, math.nan
@@ -90,7 +91,7 @@ FIELD_STRATEGY: dict[str, st.SearchStrategy[Any]] = {
     **{f: names for f in (*NAME_FIELDS, "to")},
     **{f: name_lists for f in LIST_FIELDS},
     **{f: st.booleans() for f in BOOL_FIELDS},
-    **{f: st.integers(0, MAX_INT) for f in INT_FIELDS},
+    **{f: st.integers(0, MAX_EPOCH) for f in INT_FIELDS},
     "agent_link": st.none() | names,
     "links": st.lists(lengths, max_size=20).map(tuple),
     "distance": st.one_of(st.just(INF), lengths),  # inf: the predecessor is not heard
@@ -134,6 +135,12 @@ def test_every_message_round_trips(msg: Message, seq: int, t: float) -> None:
     assert isinstance(got, Elect) and type(got.t_send) is float
 
 
+@pytest.mark.parametrize("value", [EPOCH_LIMIT, 2**63 - 1, -1])
+def test_a_local_epoch_beyond_the_bound_raises_at_the_sender(value: int) -> None:
+    with pytest.raises(ValueError, match=r"epoch = .* outside \[0, 2\*\*40\)"):
+        encode_election(_with(SAMPLES[Commit], "epoch", value), 1, 0.5)
+
+
 def test_a_stretched_report_with_an_infinite_distance_round_trips() -> None:
     """The predecessor is no longer heard: distance inf is a valid report, not garbage."""
     for broken in (True, False):
@@ -145,7 +152,7 @@ def test_a_stretched_report_with_an_infinite_distance_round_trips() -> None:
 
 @pytest.mark.parametrize(("cls", "name"), [(c, n) for c, n in EVERY_KIND_FIELD
                                            if n in INT_FIELDS])
-@pytest.mark.parametrize("value", [0, 1, MAX_INT])
+@pytest.mark.parametrize("value", [0, 1, MAX_EPOCH])
 def test_ints_round_trip_up_to_their_bound(cls: type[Message], name: str, value: int) -> None:
     msg = _with(SAMPLES[cls], name, value)
     assert roundtrip(msg, value) == Elect(msg.src, value, 0.5, msg)
@@ -247,7 +254,7 @@ def test_encode_refuses_what_is_not_an_election_message() -> None:
 NAME = " is not a known node name"
 NAMES = "[] is not a known node name"
 LIST = f" is not a list of at most {MAX_LIST}"
-INT = " is not an int >= 0"
+INT = " is not an int in [0, 2**40)"
 FINITE = " is not a finite length >= 0"
 LENGTHS = "[] is not a finite length >= 0"
 BOOL = " is not a bool"
@@ -263,8 +270,8 @@ BAD_NAME: Bad = [
     (None, NAME), ("nobody", NAME), ("", NAME), (1, NAME), (1.5, NAME), (True, NAME),
     ([], NAME), (["base"], NAME), ({}, NAME)]
 BAD_INT: Bad = [
-    (-1, INT), (2**63, INT), (2**64 - 1, INT), (-(2**63), INT), (True, INT), (False, INT),
-    (1.0, INT), (NAN, INT), (INF, INT), ("1", INT), (None, INT), ([], INT)]
+    (-1, INT), (EPOCH_LIMIT, INT), (2**63 - 1, INT), (2**63, INT), (2**64 - 1, INT),
+    (-(2**63), INT), (True, INT), (False, INT), (1.0, INT), (NAN, INT), (INF, INT), ("1", INT), (None, INT), ([], INT)]
 BAD_NAME_LIST: Bad = [
     (None, LIST), ("antenna-1", LIST), ({}, LIST), (1, LIST),
     (["antenna-1"] * (MAX_LIST + 1), LIST), (list(SHORT[:MAX_LIST + 1]), LIST),

@@ -94,7 +94,8 @@ poses = st.builds(
     incarnation=texts,
 )  # fmt: skip
 chains = st.builds(
-    ChainMsg, src=names, seq=counts, t_send=times, applies_step=counts, epoch=counts,
+    ChainMsg, src=names, seq=counts, t_send=times, applies_step=counts,
+    epoch=st.integers(0, wire.EPOCH_LIMIT - 1),
     order=st.lists(names, unique=True, max_size=MAX_NODES).map(tuple),
     agent_link=st.none() | names,
 )  # fmt: skip
@@ -374,6 +375,8 @@ for field in ("applies_step", "epoch"):
                         (None, "must be an int"), ("3", "must be an int"), (-1, "outside"),
                         (BIG, "outside")]:  # fmt: skip
         BAD_FIELDS.append((c_, ("p", field), value, (f"chain.{field}", frag)))
+for value in (wire.EPOCH_LIMIT, 2**63 - 1):  # far inside int64, so the next one encodes
+    BAD_FIELDS.append((c_, ("p", "epoch"), value, ("chain.epoch", "outside [0, 2**40)")))
 for value, frag in [
     ("antenna-1", "chain.order must be an array"),
     (None, "chain.order must be an array"),

@@ -18,7 +18,7 @@ from typing import Any
 import msgpack
 
 from manet_mesh.election.messages import Ack, Commit, Message, Probe, Report, Stretched, Token
-from manet_mesh.wire import MAX_MESSAGE_BYTES, WIRE_VERSION, Reject
+from manet_mesh.wire import EPOCH_LIMIT, MAX_MESSAGE_BYTES, SEQ_LIMIT, WIRE_VERSION, Reject
 
 TYPE = "elect"
 KINDS: dict[str, type[Message]] = {c.__name__: c for c in
@@ -50,7 +50,15 @@ def _name(v: Any, roster: Collection[str], label: str) -> str:
 
 
 def _int(v: Any, label: str) -> int:
-    if type(v) is not int or not 0 <= v < 2**63:
+    # epochs and nonces: bounded far inside int64, so that no epoch a peer sends can make
+    # the base's next one unencodable (wire.EPOCH_LIMIT)
+    if type(v) is not int or not 0 <= v < EPOCH_LIMIT:
+        raise BadFieldError(f"{label} is not an int in [0, 2**40)")
+    return v
+
+
+def _seq(v: Any, label: str) -> int:
+    if type(v) is not int or not 0 <= v < SEQ_LIMIT:
         raise BadFieldError(f"{label} is not an int >= 0")
     return v
 
@@ -124,6 +132,9 @@ def encode_election(msg: Message, seq: int, t_send: float) -> bytes:
     if kind not in KINDS:
         raise ValueError(f"not an election message: {kind}")
     f = {fl.name: getattr(msg, fl.name) for fl in fields(msg)}  # msgpack packs tuples as arrays
+    for name in ("epoch", "nonce"):  # a local bug, never sent: every receiver would drop it
+        if name in f and not 0 <= f[name] < EPOCH_LIMIT:
+            raise ValueError(f"election {kind}.{name} = {f[name]} outside [0, 2**40)")
     env = {"v": WIRE_VERSION, "type": TYPE, "src": msg.src, "seq": seq, "t_send": t_send,
            "p": {"k": kind, "f": f}}
     buf: bytes = msgpack.packb(env)
@@ -223,7 +234,7 @@ def parse_election(env: dict[str, Any], roster: Collection[str]) -> Elect | Reje
         values = {n: _field(kind, n, got[n], roster) for n in names}
         if values["src"] != env["src"]:
             raise BadFieldError(f"elect.{kind}.src differs from the envelope's")
-        seq = _int(env["seq"], "elect.seq")
+        seq = _seq(env["seq"], "elect.seq")
         t = env["t_send"]
         if type(t) not in (int, float) or not 0 <= t <= MAX_T_SEND:
             raise BadFieldError(f"elect.t_send is not a time in [0, {MAX_T_SEND:g}]")

@@ -7,7 +7,11 @@ here (the invariants are listed in protocol.py):
 - each hop is sent until acknowledged (at most `max_resends` more times), each hop key is
   handled once per epoch and a duplicate only gets its Ack again, so loss and duplication
   change nothing but timing;
-- a Commit is adopted iff its epoch is above the committed one: idempotent, never backwards.
+- a Commit is adopted iff its epoch is above the committed one: idempotent, never backwards;
+- any message whose epoch is more than EPOCH_JUMP above `seen` is dropped as suspicious:
+  the base raises epochs one round at a time, so only a forger (or a run of over a million
+  rounds missed) jumps that far, and a forged huge epoch would otherwise be adopted by
+  everyone and walk the base's epochs toward the codec's bound (wire.EPOCH_LIMIT).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from manet_mesh.election.messages import (
 from manet_mesh.election.rtt import RttEstimator
 
 Reliable = Token | Probe | Report
+EPOCH_JUMP = 2**20  # [1] the furthest a message's epoch may be above the highest seen
 
 
 def key_of(msg: Reliable) -> str:
@@ -133,6 +138,11 @@ class NodeCore:
         out = Output()
         if (msg.to is not None and msg.to != self.name) or msg.src == self.name:
             return out  # overheard: the radio is a broadcast medium
+        if msg.epoch > self.seen + EPOCH_JUMP:
+            out.events.append(Note("suspicious_message", msg.epoch, src=msg.src, reason=(
+                f"epoch {msg.epoch} jumps more than 2**20 past {self.seen}, the highest "
+                f"seen here")))
+            return out
         if isinstance(msg, Commit):
             self._on_commit(msg, now, out)
         elif isinstance(msg, Stretched):

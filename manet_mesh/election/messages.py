@@ -174,6 +174,7 @@ class Note:
     reason: str = ""  # why (rounds and commits)
     hop: str | None = None  # hop_abandoned: the key of the message given up on
     to: str | None = None  # hop_abandoned: the node it was for
+    src: str | None = None  # suspicious_message: the sender
 
     @property
     def detail(self) -> str:
@@ -189,6 +190,8 @@ class Note:
             out["hop"] = self.hop
         if self.to is not None:
             out["to"] = self.to
+        if self.src is not None:
+            out["src"] = self.src
         return out
 
     def pair(self) -> tuple[str, str]:

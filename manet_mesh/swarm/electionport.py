@@ -128,7 +128,8 @@ class ElectionPort:
                  options: RunOptions, epoch_file: Path, link: LinkModel, outbox: Outbox,
                  log: NodeLogWriter, reject: Callable[[str, str | None], None],
                  order: Callable[[], int],
-                 follow: Callable[[ChainView, str], None]) -> None:
+                 follow: Callable[[ChainView, str], None],
+                 plausible: Callable[[str, int, float], bool] | None = None) -> None:
         self.name, self.names = name, list(names)
         self.roster = frozenset(names)
         self.lockstep = options.clock == "lockstep"
@@ -136,6 +137,7 @@ class ElectionPort:
         self.epoch_file = epoch_file
         self.link, self.outbox, self.log = link, outbox, log
         self.reject, self.order, self.follow = reject, order, follow
+        self.plausible = plausible  # (src, seq, t_send): False drops it (logged by the caller)
         self.is_base = kind == "base"
         self.filters: dict[str, SeqFilter] = {}  # by subscription path (Keys.path_of)
         # (release time [s], micro step (virtual time, else 0), order, message)
@@ -273,6 +275,8 @@ class ElectionPort:
             self.reject(f"election src {e.src!r} on the key of {key_src!r}", key_src)
             return
         if e.src == self.name:
+            return
+        if self.plausible is not None and not self.plausible(e.src, e.seq, e.t_send):
             return
         filt = self.filters.get(path)
         if filt is None:

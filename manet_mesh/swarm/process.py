@@ -48,6 +48,7 @@ from manet_mesh.swarm.plan import link_model, run_faults, traffic_grid
 from manet_mesh.swarm.skew import skews
 from manet_mesh.swarm.startmsg import decode_start
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
+from manet_mesh.wire.plausible import PlausibilityGuard
 
 MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are counted [1]
 STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
@@ -133,6 +134,9 @@ class NodeProcess:
         self.link_events = link_boundaries(self.faults) if self.is_base else []
         self.outbox = Outbox(transport, log, start_number=cfg.restart)
         self.seq_filters: dict[str, SeqFilter] = {}  # by the path a message came on
+        # well-formed lies (a raised seq, a jump across the field) stop here, before they
+        # move a filter, `latest`, the bridge monitor or the election (wire/plausible.py)
+        self.guard = PlausibilityGuard(sc.T, {n.name: n.v_max for n in sc.nodes})
         self.live: dict[str, str] = {}  # name -> incarnation, from liveliness
         self._alive: frozenset[str] | None = None  # alive(), until `live` changes
         self.poses: dict[int, dict[str, Pose]] = {}  # lockstep: raw poses by step
@@ -156,6 +160,7 @@ class NodeProcess:
             name=cfg.name, kind=self.node.kind, names=self.names, scenario=sc,
             options=self.opts, epoch_file=cfg.run_dir / "nodes" / "base.epoch",
             link=self.link, outbox=self.outbox, log=log, reject=self.reject,
+            plausible=self.plausible,
             order=self.next_order, follow=self.follow_commit)
             if self.opts.chain == "election" else None)
 
@@ -182,11 +187,23 @@ class NodeProcess:
         return self._order
 
     # -- inbound ---------------------------------------------------------------------------
-    def reject(self, reason: str, src: str | None, t: float | None = None) -> None:
+    def reject(self, reason: str, src: str | None, t: float | None = None,
+               kind: str = "malformed_message") -> None:
         self.rejects += 1
         if self.rejects <= MAX_LOGGED_REJECTS:
-            self.log.event(self.node_t() if t is None else t, self.cfg.name, "malformed_message",
+            self.log.event(self.node_t() if t is None else t, self.cfg.name, kind,
                            f"from {src or '?'}: {reason}", src=src or "?", reason=reason)
+
+    def plausible(self, src: str, seq: int, t_send: float,
+                  pos: tuple[float, float] | None = None, incarnation: str | None = None,
+                  ) -> bool:
+        """Whether a well-formed message of `src` is within what `src` can have sent
+        (wire/plausible.py); a suspicious one is counted, logged and dropped."""
+        why = self.guard.judge(src, seq, t_send, self.node_t(), pos=pos,
+                               incarnation=incarnation)
+        if why is not None:
+            self.reject(why, src, kind="suspicious_message")
+        return why is None
 
     def handle(self, item: Inbound, sent_key: tuple[float, int] | None = None) -> None:
         """One item from the transport: a message, an election message, or liveliness.
@@ -222,6 +239,9 @@ class NodeProcess:
             return
         if isinstance(msg, ChainMsg) and msg.src != "base":
             self.reject(f"chain from {msg.src}: only the base publishes the chain", msg.src)
+            return
+        if not self.plausible(msg.src, msg.seq, msg.t_send,
+                              *((msg.pos, msg.incarnation) if isinstance(msg, Pose) else ())):
             return
         path = self.tr.keys.path_of(item.key)
         stale = self.seq_filter(path).accept(msg)

@@ -41,6 +41,7 @@ Modules: `messages` (the dataclasses and bounds), `validate` (the reference vali
 
 from manet_mesh.wire.codec import decode, encode, from_log_record, to_log_record
 from manet_mesh.wire.messages import (
+    EPOCH_LIMIT,
     MAX_MESSAGE_BYTES,
     MAX_NAME_CHARS,
     MAX_POS,
@@ -59,7 +60,8 @@ from manet_mesh.wire.messages import (
 from manet_mesh.wire.seqfilter import SeqFilter
 
 __all__ = [
-    "MAX_MESSAGE_BYTES", "MAX_NAME_CHARS", "MAX_POS", "MAX_REASON_CHARS", "MAX_T", "MAX_VEL",
+    "EPOCH_LIMIT", "MAX_MESSAGE_BYTES", "MAX_NAME_CHARS", "MAX_POS", "MAX_REASON_CHARS",
+    "MAX_T", "MAX_VEL",
     "MESSAGE_TYPES", "SEQ_LIMIT", "WIRE_VERSION", "Bye", "ChainMsg", "Message", "Pose",
     "Reject", "SeqFilter", "decode", "encode", "from_log_record", "to_log_record",
 ]

@@ -6,6 +6,7 @@ from collections.abc import Collection
 from typing import Any, Final
 
 from manet_mesh.wire.messages import (
+    EPOCH_LIMIT,
     MAX_NAME_CHARS,
     MAX_POS,
     MAX_T,
@@ -90,7 +91,7 @@ def _chain_ok(
         and type(applies_step) is int
         and 0 <= applies_step < SEQ_LIMIT
         and type(epoch) is int
-        and 0 <= epoch < SEQ_LIMIT
+        and 0 <= epoch < EPOCH_LIMIT
         and (type(order) is tuple or type(order) is list)
         and (max_nodes is None or len(order) <= max_nodes)
         and _names_ok(order, known)

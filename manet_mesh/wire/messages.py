@@ -16,6 +16,11 @@ MAX_T: Final = 1e9  # [s] bound on sim times (t_send, done_at): ~31 years
 MAX_POS: Final = 1e6  # [m] bound on |x|, |y|
 MAX_VEL: Final = 1e3  # [m/s] bound on |vx|, |vy|
 SEQ_LIMIT: Final = 2**63  # seq in [0, 2**63), fits an int64 on every implementation
+# Epochs (and election nonces) in [0, 2**40): far below SEQ_LIMIT, so that the base's next
+# epoch after any epoch a peer may send still encodes (a forged 2**63 - 1 once made the
+# base's next epoch unencodable and hijacked the chain for the rest of the run).  A round
+# per control step at T = 0.01 s would need ~350 years to reach it.
+EPOCH_LIMIT: Final = 2**40
 
 # Unpack limits: every container is bounded by the buffer size anyway; these stop a header
 # that claims 2**32 entries from allocating before the data is found missing.  Arrays may be

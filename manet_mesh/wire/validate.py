@@ -11,6 +11,7 @@ from manet_mesh.wire.messages import (
     _CHAIN_KEYS,
     _ENVELOPE_KEYS,
     _POSE_KEYS,
+    EPOCH_LIMIT,
     MAX_NAME_CHARS,
     MAX_POS,
     MAX_REASON_CHARS,
@@ -44,12 +45,12 @@ def _tname(x: object) -> str:
     return "null" if x is None else type(x).__name__
 
 
-def _int(x: object, label: str) -> int:
+def _int(x: object, label: str, limit: int = SEQ_LIMIT) -> int:
     # type() is not isinstance(): bool is an int subclass and True must not pass as 1.
     if type(x) is not int:
         raise _BadError(f"{label} must be an int, got {_tname(x)}")
-    if x < 0 or x >= SEQ_LIMIT:
-        raise _BadError(f"{label} = {_show(x)} outside [0, 2**63)")
+    if x < 0 or x >= limit:
+        raise _BadError(f"{label} = {_show(x)} outside [0, 2**{limit.bit_length() - 1})")
     return x
 
 
@@ -186,7 +187,7 @@ def _parse(
                 seq,
                 t_send,
                 _int(m["applies_step"], "chain.applies_step"),
-                _int(m["epoch"], "chain.epoch"),
+                _int(m["epoch"], "chain.epoch", EPOCH_LIMIT),
                 order,
                 None if link_raw is None else _name(link_raw, "chain.agent_link", known),
             )
