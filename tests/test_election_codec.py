@@ -1,12 +1,13 @@
 """The election's wire codec: every message round-trips, every malformed buffer is a Reject.
 
 Round trips: hypothesis draws every field of every message kind (names of the roster,
-epochs and nonces up to 2**40 - 1 (seqs up to 2**63 - 1), lengths from 0 to the largest float, an infinite Stretched distance,
-lists from empty to MAX_LIST, Ack keys up to MAX_KEY characters), and the exact bounds are
-checked one by one.  Malformed: every field of every kind gets each wrong value of its kind
-(wrong type, NaN, infinity, out of bound, repeated names, too long) and the Reject must name
-the field with the exact reason; the envelope, the payload and the buffer's size likewise.
-Nothing may raise: arbitrary bytes and arbitrary values in every slot are fuzzed as well.
+epochs and nonces up to 2**40 - 1 (seqs up to 2**63 - 1), lengths from 0 to the largest
+float, an infinite Stretched distance, lists from empty to MAX_LIST, Ack keys up to MAX_KEY
+characters), and the exact bounds are checked one by one.  Malformed: every field of every
+kind gets each wrong value of its kind (wrong type, NaN, infinity, out of bound, repeated
+names, too long) and the Reject must name the field with the exact reason; the envelope,
+the payload and the buffer's size likewise.  Nothing may raise: arbitrary bytes and
+arbitrary values in every slot are fuzzed as well.
 """
 
 from __future__ import annotations
@@ -271,7 +272,8 @@ BAD_NAME: Bad = [
     ([], NAME), (["base"], NAME), ({}, NAME)]
 BAD_INT: Bad = [
     (-1, INT), (EPOCH_LIMIT, INT), (2**63 - 1, INT), (2**63, INT), (2**64 - 1, INT),
-    (-(2**63), INT), (True, INT), (False, INT), (1.0, INT), (NAN, INT), (INF, INT), ("1", INT), (None, INT), ([], INT)]
+    (-(2**63), INT), (True, INT), (False, INT), (1.0, INT), (NAN, INT), (INF, INT),
+    ("1", INT), (None, INT), ([], INT)]
 BAD_NAME_LIST: Bad = [
     (None, LIST), ("antenna-1", LIST), ({}, LIST), (1, LIST),
     (["antenna-1"] * (MAX_LIST + 1), LIST), (list(SHORT[:MAX_LIST + 1]), LIST),
