@@ -15,7 +15,9 @@ from typing import Any
 from manet_mesh.family import add_parser as add_scenario_parser
 from manet_mesh.initial import InitialisationError
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
+from manet_mesh.security.certs import add_parser as add_certs_parser
 from manet_mesh.study.cli import add_parser as add_study_parser
+from manet_mesh.swarm.collect import add_parser as add_merge_parser
 from manet_mesh.swarm.options import OptionError, add_flags
 from manet_mesh.swarm.router import add_parser as add_router_parser
 
@@ -162,9 +164,8 @@ def _print_summary(s: dict[str, Any], out: Path, plots: bool) -> None:
 
 
 def _launch(args: argparse.Namespace) -> int:
-    from manet_mesh.analysis.timing import write_run_timing
-    from manet_mesh.runlog.merge import merge_run
-    from manet_mesh.runner import default_out_dir, post_process
+    from manet_mesh.runner import default_out_dir
+    from manet_mesh.swarm.collect import write_events
     from manet_mesh.swarm.config import load_launch_config
     from manet_mesh.swarm.launcher import run_launch
     from manet_mesh.swarm.options import given
@@ -176,30 +177,49 @@ def _launch(args: argparse.Namespace) -> int:
         print(f"manet-mesh launch: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else default_out_dir(plan.scenario)
     status, la = run_launch(plan, out)
+    write_events(out, la.events)
     interrupted = status == EXIT_INTERRUPTED  # what ran until then is merged and kept
-    if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
-        print("manet-mesh launch: no node log was written", file=sys.stderr)
-        return EXIT_INTERRUPTED if interrupted else EXIT_RUN_FAILED
-    report = merge_run(out, extra_events=la.events)
-    if report.truncated:
-        cut = ", ".join(str(p) for p in report.truncated)
-        print(f"  truncated node logs (recovered up to the cut): {cut}")
-    try:
-        summary = post_process(out, plots=not args.no_plots)
-    except RuntimeError:
-        if interrupted:  # before the first step: nothing to summarise
+    if plan.options.nodes is not None:  # one host's part: merged with the others' later
+        print(f"launch: this host ran {', '.join(la.local)} of run {la.run_id}; merge the "
+              f"hosts' output directories with `manet-mesh merge OUT {out} DIR...`")
+        if interrupted:
             return EXIT_INTERRUPTED
-        raise
-    _print_summary(summary, out, not args.no_plots)
-    print(write_run_timing(out, plot=not args.no_plots))
-    verdict = _verdict(out)
-    if interrupted:
-        return EXIT_INTERRUPTED
-    if status != 0:
+        return EXIT_RUN_FAILED if status != 0 else EXIT_OK
+    verdict = finish_run(out, la.events, plots=not args.no_plots, interrupted=interrupted)
+    if status != 0 and not interrupted:
         print("manet-mesh launch: a node process failed (see OUT/nodes/*.stderr)",
               file=sys.stderr)
         return EXIT_RUN_FAILED
     return verdict
+
+
+def finish_run(out: Path, events: Sequence[dict[str, Any]], *, plots: bool,
+               interrupted: bool = False) -> int:
+    """After the node processes: merge their logs (and the launchers' `events`) into
+    run.mcap, summarise, plot, report the timing and check; the exit status."""
+    from manet_mesh.analysis.timing import write_run_timing
+    from manet_mesh.runlog.merge import merge_run
+    from manet_mesh.runner import post_process
+
+    if not (out / "nodes").exists() or not any((out / "nodes").glob("*.mcap")):
+        print("manet-mesh: no node log was written", file=sys.stderr)
+        return EXIT_INTERRUPTED if interrupted else EXIT_RUN_FAILED
+    report = merge_run(out, extra_events=events)
+    if report.truncated:
+        cut = ", ".join(str(p) for p in report.truncated)
+        print(f"  truncated node logs (recovered up to the cut): {cut}")
+    if report.missing:
+        print(f"  no log of: {', '.join(report.missing)}")
+    try:
+        summary = post_process(out, plots=plots)
+    except RuntimeError:
+        if interrupted:  # before the first step: nothing to summarise
+            return EXIT_INTERRUPTED
+        raise
+    _print_summary(summary, out, plots)
+    print(write_run_timing(out, plot=plots))
+    verdict = _verdict(out)
+    return EXIT_INTERRUPTED if interrupted else verdict
 
 
 STALL_CHECK = "robot stalled with spare chain"  # analysis/check.py's name for it
@@ -306,6 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_study_parser(sub)
     add_scenario_parser(sub)
     add_router_parser(sub)
+    add_merge_parser(sub)
+    add_certs_parser(sub)
     p = sub.add_parser("diff", help="compare the node logs of two runs record by record "
                                     "(identical for identical inputs on a deterministic clock)")
     p.add_argument("a", help="run directory")

@@ -336,11 +336,15 @@ class FaultSchedule:
     """What is due by sim time `now`, each action once, in time order (sans-IO): the signals
     of the process faults (link faults have no action: the link model carries them out)."""
 
-    def __init__(self, faults: Sequence[Fault]) -> None:
+    def __init__(self, faults: Sequence[Fault], nodes: Collection[str] | None = None) -> None:
+        """`nodes`: the ones this launcher runs (None: every one); another host's launcher
+        signals the others."""
         steps: list[tuple[float, int, Action]] = []
         for i, f in enumerate(faults):
             if f.kind not in PROCESS_KINDS:
                 continue  # link faults are the link model's, at the times of t_send
+            if nodes is not None and f.node not in nodes:
+                continue
             if f.kind == "kill":
                 steps.append((f.at, i, Action(f.node, signal.SIGKILL, "fault_injected",
                                               f"SIGKILL ({f.spec()})", f.spec())))

@@ -27,6 +27,7 @@ from types import FrameType
 from typing import Any
 
 from manet_mesh.swarm.faults import Action, FaultSchedule
+from manet_mesh.swarm.hosts import LEADER, local_names
 from manet_mesh.swarm.options import flag_value, node_argv, to_json
 from manet_mesh.swarm.plan import LaunchPlan
 from manet_mesh.swarm.resources import RESOURCES_CSV, ResourceSampler
@@ -65,9 +66,18 @@ class Launcher:
     def __init__(self, plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0) -> None:
         self.plan, self.sc, self.out, self.opts = plan, plan.scenario, out, plan.options
         self.startup_timeout = startup_timeout  # [wall s]
-        self.run_id = f"{self.sc.name}-{uuid.uuid4().hex[:8]}"
-        self.port = free_port()
-        self.hub = f"tcp/127.0.0.1:{self.port}"
+        self.run_id = self.opts.run_id or f"{self.sc.name}-{uuid.uuid4().hex[:8]}"
+        # this host's part of the swarm (--nodes; all of it by default), and the host that
+        # runs the base announces the start (hosts.py)
+        self.local = local_names(self.sc, self.opts)
+        self.leads_start = LEADER in self.local
+        if self.opts.connect is not None:  # another host's router (hosts.py)
+            self.port = 0
+            self.hub = self.opts.connect
+        else:  # TLS certificates name localhost (security/certs.py)
+            self.port = free_port()
+            self.hub = (f"tls/localhost:{self.port}" if self.opts.secure is not None
+                        else f"tcp/127.0.0.1:{self.port}")
         self.children: list[Child] = []
         self.pgid: int | None = None
         self.events: list[dict[str, Any]] = []
@@ -117,11 +127,13 @@ class Launcher:
         env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1",
                    OMP_NUM_THREADS="1")
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
-        if self.opts.topology == "router":
+        if self.opts.topology == "router" and self.opts.connect is None:
             self._start_router(env)
         if self.opts.spawn == "zygote":
             self._start_zygote(env)
         for spec in self.sc.nodes:
+            if spec.name not in self.local:
+                continue  # another host runs it
             stderr = self.out / "nodes" / f"{spec.name}.stderr"
             if self.zygote is not None:
                 argv = self._argv(spec.name, self.t0_wall, parent=self.zygote.pid)
@@ -154,7 +166,8 @@ class Launcher:
                        "zenoh_endpoints": [self.hub], "scenario": self.sc.name,
                        "scenario_source": self.sc.source, "seed": self.sc.seed,
                        "options": to_json(self.opts), "t0_wall": t0,
-                       "topology": self.opts.topology,
+                       "topology": self.opts.topology, "nodes": list(self.local),
+                       "secure": self.opts.secure is not None,
                        "faults": [f.spec() for f in self.plan.faults]}, fh, indent=2)
         tmp.replace(self.out / "run.json")  # a reader never sees half a file
 
@@ -178,6 +191,24 @@ class Launcher:
         self._start_payload = encode_start(self.t0_wall)
         self.keep_announcing(mon)
         print(f"launch: every node ready {time.time() - self.started_wall:.1f} s after launch; "
+              f"sim t = 0 in {self.t0_wall - time.time():.1f} s", file=sys.stderr)
+
+    def await_start(self, mon: Any) -> None:
+        """Real time on a host without the base: sim t = 0 is what the base's host announces
+        (the monitor hears it as the nodes do); TimeoutError after the startup timeout."""
+        deadline = time.monotonic() + self.startup_timeout
+        while mon.t0 is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError("launch: no start announced by the host that runs the base "
+                                   f"within {self.startup_timeout:g} s (is it running, with "
+                                   f"--run-id {self.run_id}?)")
+            if not self.poll():
+                raise RuntimeError("launch: every node ended before the start")
+            mon.update(timeout=0.05)
+            self.sample()
+        self.t0_wall = float(mon.t0)
+        self._write_run_json()
+        print(f"launch: start announced {time.time() - self.started_wall:.1f} s after launch; "
               f"sim t = 0 in {self.t0_wall - time.time():.1f} s", file=sys.stderr)
 
     def keep_announcing(self, mon: Any) -> None:
@@ -210,6 +241,9 @@ class Launcher:
 
         argv = [sys.executable, "-m", "manet_mesh.swarm.router", "--listen", self.hub,
                 "--parent-pid", str(os.getpid())]
+        if self.opts.secure is not None:  # mutual TLS and the run's access control
+            argv += ["--secure", self.opts.secure, "--run-id", self.run_id,
+                     "--scenario", self.sc.source]
         with (self.out / "router.stderr").open("wb") as err:
             proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=err,
                                     stderr=subprocess.STDOUT, env=env, process_group=0)
@@ -408,15 +442,18 @@ def run_launch(plan: LaunchPlan, out: Path, *, startup_timeout: float = 120.0
         la.start()
         # real time: the launcher signals at the wall time of T; lockstep kills are the
         # nodes' own (NodeConfig.kill_at; validate() refuses a lockstep pause)
-        faults = FaultSchedule(plan.faults if opts.clock == "realtime" else ())
-        restarts = RestartSchedule(plan.restarts)
+        here = set(la.local)  # another host's launcher carries out its nodes' faults
+        faults = FaultSchedule(plan.faults if opts.clock == "realtime" else (), nodes=here)
+        restarts = RestartSchedule(tuple(r for r in plan.restarts if r.node in here))
         if opts.clock == "virtual":
             _watch_virtual(la, plan)
             return _status(la, status)
         with Monitor(la.run_id, la.hub, scenario, progress=opts.progress,
-                     topology=opts.topology) as mon:
-            if opts.clock == "realtime":
+                     topology=opts.topology, secure=opts.secure) as mon:
+            if opts.clock == "realtime" and la.leads_start:
                 la.announce_start(mon)
+            elif opts.clock == "realtime":
+                la.await_start(mon)
             while la.poll() or restarts.pending:
                 la.keep_announcing(mon)
                 busy = faults.pending or restarts.pending or time.time() < la.t0_wall + 1.0
@@ -464,9 +501,9 @@ def _watch_virtual(la: Launcher, plan: LaunchPlan) -> None:
     # degrade window (LinkModel.min_delay)
     with (CoordinatorHost(la.run_id, la.hub, names, plan.faults, lookahead=plan.lookahead,
                           step=la.sc.T, barriers=barrier_phases(names, la.sc.T, la.opts.phases),
-                          topology=la.opts.topology) as host,
+                          topology=la.opts.topology, secure=la.opts.secure) as host,
           Monitor(la.run_id, la.hub, la.sc, progress=la.opts.progress,
-                  topology=la.opts.topology) as mon):
+                  topology=la.opts.topology, secure=la.opts.secure) as mon):
         shown = time.monotonic()
         try:
             while la.poll():

@@ -19,6 +19,7 @@ from manet_mesh.election import Commit
 from manet_mesh.election.codec import decode_election
 from manet_mesh.network.radio import bridge_holds
 from manet_mesh.scenario import Scenario
+from manet_mesh.swarm.startmsg import decode_start
 from manet_mesh.swarm.transport import Transport
 from manet_mesh.wire import ChainMsg, Pose, Reject, decode
 
@@ -27,7 +28,8 @@ FULL_VIEW = 30  # nodes up to which the monitor hears every pose and judges the 
 
 class Monitor:
     def __init__(self, run_id: str, hub: str, scenario: Scenario, *,
-                 progress: str = "auto", topology: str = "mesh") -> None:
+                 progress: str = "auto", topology: str = "mesh",
+                 secure: str | None = None) -> None:
         """progress: "bar" redraws one line in place, "lines" prints one every 5 s, "auto"
         picks bar on a terminal and lines otherwise, "none" does not even listen."""
         self.sc = scenario
@@ -41,10 +43,11 @@ class Monitor:
         self.tr = Transport(run_id, "launcher", uuid.uuid4().hex[:12],
                             listen="tcp/127.0.0.1:0" if mesh else None, connect=[hub],
                             member=False, mode="peer" if mesh else "client",
-                            every_pose=self.full_view, observer=True)
+                            every_pose=self.full_view, observer=True, secure=secure)
         self.poses: dict[str, Pose] = {}
         self.chain: ChainMsg | Commit | None = None
         self.live: set[str] = set()
+        self.t0: float | None = None  # real time: the announced wall time of sim t = 0 [s]
         self.tty = progress == "bar" or (progress == "auto" and sys.stderr.isatty())
         self.last_print = 0.0
 
@@ -82,6 +85,10 @@ class Monitor:
                     self.chain = msg
                 elif isinstance(msg, Reject):
                     continue
+            elif item.kind == "start":  # another host's launcher leads the start
+                t0 = decode_start(item.payload)
+                if not isinstance(t0, str) and self.t0 is None:
+                    self.t0 = t0
             else:
                 member = self.tr.keys.member_of(item.key)
                 if member is not None:

@@ -146,6 +146,23 @@ class RunOptions:
         "how node processes start: forked from one process that imported the node stack "
         "once (zygote: ~0.75 s of CPU less per node), or each its own Python (exec)",
         choices=("zygote", "exec"), scope=("launch",)))
+    nodes: str | None = opt(None, Spec(
+        "run only these nodes on this host (names split by ','), one part of a run across "
+        "several hosts: with --connect and the same --run-id on every host (docs/multihost.md)",
+        metavar="NAME,NAME...", clocks=("realtime",), scope=("launch",)))
+    connect: str | None = opt(None, Spec(
+        "join the Zenoh router at ENDPOINT (`manet-mesh router --listen ...` on some host) "
+        "instead of starting one; implies --topology router", metavar="ENDPOINT",
+        scope=("launch",)))
+    run_id: str | None = opt(None, Spec(
+        "the run's id, its key prefix manet/<ID>/: the same on every host of one run "
+        "(default: the scenario's name and 8 random hex digits)", metavar="ID",
+        scope=("launch",)))
+    secure: str | None = opt(None, Spec(
+        "mutual TLS and access control with the certificates in DIR (`manet-mesh certs "
+        "DIR`): every session presents its own certificate and the router lets each name "
+        "put only on its own keys (docs/security.md); implies --topology router",
+        metavar="DIR"))
     progress: Progress = opt("auto", Spec(
         "live progress: a bar, one line every few seconds, or none; auto = bar on a "
         "terminal, lines otherwise", choices=("auto", "bar", "lines", "none"),

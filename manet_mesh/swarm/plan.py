@@ -19,6 +19,7 @@ from manet_mesh.network.link import LinkModel
 from manet_mesh.scenario import Scenario, ScenarioError
 from manet_mesh.swarm.cells import CellGrid, grid_for
 from manet_mesh.swarm.faults import Fault, link_windows, parse_fault, validate
+from manet_mesh.swarm.hosts import check_hosts
 from manet_mesh.swarm.options import OptionError, RunOptions, not_applying, resolve
 from manet_mesh.swarm.restart import Restart, parse_restart, validate_restarts
 from manet_mesh.swarm.skew import validate_skews
@@ -169,6 +170,8 @@ def plan_launch(scenario: Scenario, *layers: Mapping[str, Any]) -> LaunchPlan:
         warnings.append(slow_round)
     if opts.faults is not None:  # the nodes read it too, maybe from another directory
         opts = replace(opts, faults=str(Path(opts.faults).resolve()))
+    opts, host_warnings = check_hosts(sc, opts, given)
+    warnings += host_warnings
     if opts.chain == "election" and opts.clock == "lockstep" and (link.loss > 0 or slow):
         raise OptionError(
             "--chain election with --clock lockstep runs each round within one step: it "

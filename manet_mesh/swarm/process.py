@@ -742,7 +742,7 @@ def _main(cfg: NodeConfig) -> int:
                     connect=cfg.connect, express=cfg.options.clock == "virtual",
                     mode="peer" if cfg.options.topology == "mesh" else "client",
                     grid=traffic_grid(cfg.scenario, cfg.options), every_pose=cfg.name == "base",
-                    pose_to_all=cfg.name == "agent") as tr):
+                    pose_to_all=cfg.name == "agent", secure=cfg.options.secure) as tr):
         log.scenario(cfg.scenario.to_record())
         proc = NodeProcess(cfg, tr, log)
 

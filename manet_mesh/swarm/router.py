@@ -30,7 +30,11 @@ from typing import Any
 PARENT_CHECK = 0.5  # how often the router looks whether its parent still lives [wall s]
 
 
-def router_config(listen: Sequence[str], connect: Sequence[str] = ()) -> Any:
+def router_config(listen: Sequence[str], connect: Sequence[str] = (), *,
+                  secure: str | None = None, run_id: str | None = None,
+                  names: Sequence[str] = ()) -> Any:
+    """`secure`: --secure's certificate directory: mutual TLS as "router", and the access
+    control of run `run_id` for the nodes `names` (security/acl.py)."""
     import zenoh
 
     conf = zenoh.Config()
@@ -38,6 +42,16 @@ def router_config(listen: Sequence[str], connect: Sequence[str] = ()) -> Any:
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if secure is not None:
+        from pathlib import Path
+
+        from manet_mesh.security.acl import acl_config, apply
+        from manet_mesh.security.certs import CertSet
+
+        if run_id is None or not names:
+            raise ValueError("router_config: secure needs the run id and the node names")
+        apply(conf, CertSet.load(Path(secure), ["router"]), "router", listen=bool(listen),
+              connect=bool(connect), acl=acl_config(run_id, names))
     return conf
 
 
@@ -68,7 +82,8 @@ def wait_until_listening(endpoint: str, deadline: float, alive: Any = None) -> N
 
 
 def main(listen: Sequence[str], connect: Sequence[str] = (), *,
-         parent_pid: int | None = None) -> int:
+         parent_pid: int | None = None, secure: str | None = None, run_id: str | None = None,
+         names: Sequence[str] = ()) -> int:
     """Route until SIGTERM/SIGINT or the parent's end; 0 on a clean end."""
     import zenoh
 
@@ -79,7 +94,8 @@ def main(listen: Sequence[str], connect: Sequence[str] = (), *,
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    with zenoh.open(router_config(listen, connect)) as session:
+    conf = router_config(listen, connect, secure=secure, run_id=run_id, names=names)
+    with zenoh.open(conf) as session:
         print(f"router {session.zid()}: listening on {', '.join(listen)}", file=sys.stderr,
               flush=True)
         while not stop.wait(PARENT_CHECK):
@@ -96,6 +112,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="another router to join (repeatable)")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
+    p.add_argument("--secure", metavar="DIR",
+                   help="mutual TLS with the certificates in DIR (`manet-mesh certs`) and the "
+                        "access control of one run: needs --run-id and --scenario")
+    p.add_argument("--run-id", help="with --secure: the run whose keys the ACL covers")
+    p.add_argument("--scenario", help="with --secure: the run's scenario (its node names)")
     p.set_defaults(func=_cli)
 
 
@@ -103,8 +124,26 @@ def _cli(args: argparse.Namespace) -> int:
     for ep in [*args.listen, *args.connect]:
         if "/" not in ep:
             raise SystemExit(f"manet-mesh router: bad endpoint {ep!r}: expected PROTO/ADDRESS")
+    names: list[str] = []
+    if args.secure is not None:
+        if args.run_id is None or args.scenario is None:
+            raise SystemExit("manet-mesh router: --secure needs --run-id and --scenario (the "
+                             "access control lists each node's keys)")
+        if not args.listen:
+            raise SystemExit("manet-mesh router: --secure needs --listen tls/HOST:PORT")
+        from manet_mesh.scenario import load_scenario
+        from manet_mesh.swarm.bus import run_prefix
+
+        try:
+            run_prefix(args.run_id)
+        except ValueError as exc:
+            raise SystemExit(f"manet-mesh router: --run-id: {exc}") from None
+        names = [n.name for n in load_scenario(args.scenario).nodes]
+    elif any(ep.startswith("tls/") for ep in [*args.listen, *args.connect]):
+        raise SystemExit("manet-mesh router: a tls/ endpoint needs --secure DIR")
     return main(args.listen or ["tcp/127.0.0.1:7447"], args.connect,
-                parent_pid=args.parent_pid)
+                parent_pid=args.parent_pid, secure=args.secure, run_id=args.run_id,
+                names=names)
 
 
 if __name__ == "__main__":  # the launcher runs `python -m manet_mesh.swarm.router`

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import queue
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -24,10 +25,12 @@ QUEUE_CAPACITY = 65_536  # inbound items buffered between callback and loop [1]
 
 
 def zenoh_config(listen: str | None = "tcp/127.0.0.1:0", connect: list[str] | None = None,
-                 lease_ms: int = 2000, mode: str = "peer") -> zenoh.Config:
+                 lease_ms: int = 2000, mode: str = "peer", *, secure: str | None = None,
+                 identity: str | None = None) -> zenoh.Config:
     """Explicit loopback endpoints, multicast scouting off.  `mode` "peer": gossip completes
     a full mesh of direct links; "client": everything goes through the router we connect
-    to (router.py), one link per process."""
+    to (router.py), one link per process.  `secure`: the certificate directory of --secure
+    (mutual TLS as `identity`, whose certificate names it to the router's access control)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -41,6 +44,14 @@ def zenoh_config(listen: str | None = "tcp/127.0.0.1:0", connect: list[str] | No
     conf.insert_json5("connect/retry", json.dumps(
         {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}))
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    if secure is not None:
+        from manet_mesh.security.acl import apply
+        from manet_mesh.security.certs import CertSet
+
+        if identity is None:
+            raise ValueError("zenoh_config: secure needs the identity (a certificate name)")
+        apply(conf, CertSet.load(Path(secure), [identity]), identity, listen=bool(listen),
+              connect=bool(connect))
     return conf
 
 
@@ -51,21 +62,22 @@ class Transport:
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
                  express: bool = False, mode: str = "peer", grid: CellGrid | None = None,
                  every_pose: bool = False, pose_to_all: bool = False,
-                 observer: bool = False) -> None:
+                 observer: bool = False, secure: str | None = None) -> None:
         """`express`: send each message at once, unbatched, and never drop it for congestion
         (virtual time: every window waits for every message it counts, so a message dropped
         by a congested queue, as happened beside CPU-bound processes, stalls the run).
         `grid`: neighbour-only traffic (cells.py); None: every message to every process.
         `every_pose`: hear every node's pose whatever the cells (the base, an observer);
         `pose_to_all`: this node's poses go to every node (the agent's `done_at` ends the
-        run everywhere); `observer`: not a node, hears the broadcasts (bus.subscriptions)."""
+        run everywhere); `observer`: not a node, hears the broadcasts (bus.subscriptions).
+        `secure`: --secure's certificate directory; the session presents `name`'s."""
         self.keys = Keys(run_id)
         self.prefix = self.keys.prefix
         self.name = name
         self.incarnation = incarnation
         self.inbox: queue.Queue[Inbound] = queue.Queue(maxsize=QUEUE_CAPACITY)
         self.dropped = 0  # items lost because the loop fell behind [1]
-        self._conf = zenoh_config(listen, connect, lease_ms, mode)
+        self._conf = zenoh_config(listen, connect, lease_ms, mode, secure=secure, identity=name)
         self._session: Any = None
         self._keep: list[Any] = []
         self.scope = Scope(grid) if grid is not None else None

@@ -35,11 +35,13 @@ class CoordinatorHost:
                  faults: Sequence[Fault] = (), *, lookahead: float = 0.0,
                  step: float = 0.0,
                  barriers: Sequence[tuple[float, int]] = ((0.0, 1), (0.0, 2)),
-                 topology: str = "mesh") -> None:
-        """`lookahead` [s], `step` [s], `barriers`: as Coordinator's."""
+                 topology: str = "mesh", secure: str | None = None) -> None:
+        """`lookahead` [s], `step` [s], `barriers`: as Coordinator's; `secure`: --secure's
+        certificate directory (the coordinator speaks as the launcher)."""
         self.keys = Keys(run_id)
         self.hub = hub
         self.topology = topology  # "mesh" (a peer of the nodes) or "router" (a client)
+        self.secure = secure
         self.roster = frozenset(names)
         self.coord = Coordinator(names, faults, lookahead=lookahead, step=step,
                                  barriers=barriers)
@@ -57,7 +59,8 @@ class CoordinatorHost:
     def __enter__(self) -> CoordinatorHost:
         mesh = self.topology == "mesh"
         self._session = zenoh.open(zenoh_config("tcp/127.0.0.1:0" if mesh else None, [self.hub],
-                                                mode="peer" if mesh else "client"))
+                                                mode="peer" if mesh else "client",
+                                                secure=self.secure, identity="launcher"))
         self._keep.append(self._session.declare_subscriber(
             f"{self.keys.prefix}/vt/done/*", self._on_done))
         self._pub = self._session.declare_publisher(
