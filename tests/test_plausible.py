@@ -110,6 +110,13 @@ def test_a_t_send_from_the_future_is_refused() -> None:
     assert g.judge("antenna-3", 11, 3.0 + FUTURE_SLACK / 2, 3.0) is None  # skew tolerated
 
 
+def test_a_pose_of_the_live_incarnation_cannot_claim_a_later_start() -> None:
+    g = primed()
+    why = g.judge("antenna-3", 1 << 48, 3.0, 3.0, pos=(3.0, 0.0), incarnation="i")
+    assert why is not None and "jumps" in why
+    assert g.judge("antenna-3", (1 << 48) + 1, 3.0, 3.0) is None  # an election message may
+
+
 def test_a_restart_starts_a_fresh_track_anywhere() -> None:
     g = primed()
     assert g.judge("antenna-3", 1 << 48, 5.0, 5.0, pos=(50.0, 50.0), incarnation="j") is None

@@ -97,7 +97,7 @@ def run_demo(cfg: DemoConfig) -> int:
                     stdout=fh, stderr=fh)
         start = time.monotonic()
         _wait_for("the router never listened", lambda: b"listening on" in
-                  router_log.read_bytes(), start + 30.0)
+                  router_log.read_bytes(), start + min(30.0, cfg.startup))
         launchers = {}
         for host in HOSTS:
             with (out / f"{host}.log").open("wb") as fh:

@@ -14,7 +14,9 @@ that breaks those bounds is dropped before it can move anything, and logged as s
   first message heard from a sender;
 - its seq runs ahead of the last one heard from that sender by more than the sender could
   have sent since (SEQ_SLACK + SEQ_PER_STEP per control period of t_send), unless it is
-  the first message of a later start (outbox.first_seq: a restart numbers from k << 48);
+  one of the first messages of a later start (outbox.first_seq: a restart numbers from
+  k << 48) and not a Pose of the incarnation already known (a restart's poses announce a
+  new one);
 - its t_send is ahead of the receiver's own clock by more than FUTURE_SLACK (the skew the
   protocol tolerates between hosts, docs/multihost.md);
 - a Pose whose position is farther from the sender's last one than its speed limit allows
@@ -92,8 +94,10 @@ class PlausibilityGuard:
             return None  # stale or duplicate: the sequence filter's to judge
         dt = t_send - tr.t_send  # [s]
         allowed = SEQ_SLACK + SEQ_PER_STEP * max(0.0, dt) / self.T
-        restart = (seq >> START_SEQ_BITS > tr.seq >> START_SEQ_BITS
-                   and seq & ((1 << START_SEQ_BITS) - 1) < SEQ_SLACK)
+        # a later start's first messages: a Pose of the same incarnation is never one (a
+        # restart announces a new incarnation, and that resets the track above)
+        restart = (pos is None and seq >> START_SEQ_BITS > tr.seq >> START_SEQ_BITS
+                   and since_start < SEQ_SLACK)
         if seq - tr.seq > allowed and not restart:
             return (f"seq {seq} jumps {seq - tr.seq} past {src}'s last {tr.seq} "
                     f"(at most {allowed:.0f} in {max(0.0, dt):.2f} s)")
