@@ -146,18 +146,20 @@ class Keys:
 
 
 def subscriptions(keys: Keys, name: str, *, scoped: bool, every_pose: bool,
-                  observer: bool = False) -> list[str]:
+                  observer: bool = False, unicast: bool = False) -> list[str]:
     """The key expressions a node's transport listens to whatever its cell (cells.py): the
     old per-sender keys (lockstep, virtual time, outside clients), the agent's poses, the
-    base's every pose, its own unicast election messages.  An observer (the launcher's
-    monitor) hears the broadcasts (commits), and every pose only with `every_pose`."""
+    base's every pose, its own unicast election messages (with cells, or `unicast`: the
+    lockstep clock sends every broadcast to everyone but a hop only to its addressee).  An
+    observer (the launcher's monitor) hears the broadcasts (commits), and every pose only
+    with `every_pose`."""
     p = keys.prefix
     subs = [f"{p}/msg/*", f"{p}/elect/*"]
     if scoped or every_pose or observer:
         subs.append(f"{p}/all/*/*")
     if every_pose:
         subs.append(f"{p}/cell/*/*/pose/*")
-    if scoped:
+    if scoped or unicast:
         subs.append(f"{p}/to/{name}/elect/*")
     if observer:
         subs.append(f"{p}/cell/*/*/elect/*")

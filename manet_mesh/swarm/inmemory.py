@@ -32,7 +32,7 @@ from manet_mesh.swarm.faults import Fault
 from manet_mesh.swarm.grants import Grant
 from manet_mesh.swarm.memory import MemoryBus
 from manet_mesh.swarm.options import resolve
-from manet_mesh.swarm.plan import run_faults, traffic_grid
+from manet_mesh.swarm.plan import run_faults, traffic_grid, unicast_hops
 from manet_mesh.swarm.process import NodeConfig, NodeProcess
 from manet_mesh.swarm.virtual import VirtualAgenda, barrier_phases, canonical, min_link_delay
 
@@ -81,7 +81,8 @@ class InMemorySwarm:
     def __enter__(self) -> InMemorySwarm:
         for name in self.names:
             tr = self.bus.transport(name, grid=traffic_grid(self.scenario, self.opts),
-                                    every_pose=name == "base", pose_to_all=name == "agent")
+                                    every_pose=name == "base", pose_to_all=name == "agent",
+                                    unicast=unicast_hops(self.opts))
             log = self._logs.enter_context(NodeLogWriter(
                 self.run_dir / "nodes" / f"{name}.mcap", name=name, run_id="mem",
                 incarnation=tr.incarnation, clock=self.opts.clock))

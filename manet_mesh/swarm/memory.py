@@ -37,10 +37,11 @@ class MemoryBus:
 
     def transport(self, name: str, incarnation: str | None = None, *,
                   grid: CellGrid | None = None, every_pose: bool = False,
-                  pose_to_all: bool = False) -> MemoryTransport:
-        """A member; `grid`, `every_pose`, `pose_to_all` as for the Zenoh transport."""
+                  pose_to_all: bool = False, unicast: bool = False) -> MemoryTransport:
+        """A member; `grid`, `every_pose`, `pose_to_all`, `unicast` as for the Zenoh
+        transport."""
         tr = MemoryTransport(self, name, incarnation or stable_incarnation(name), grid=grid,
-                             every_pose=every_pose, pose_to_all=pose_to_all)
+                             every_pose=every_pose, pose_to_all=pose_to_all, unicast=unicast)
         with self.lock:
             existing = list(self.members.values())
             self.members[name] = tr
@@ -85,8 +86,9 @@ class MemoryBus:
 class MemoryTransport:
     def __init__(self, bus: MemoryBus, name: str, incarnation: str, *,
                  grid: CellGrid | None = None, every_pose: bool = False,
-                 pose_to_all: bool = False) -> None:
+                 pose_to_all: bool = False, unicast: bool = False) -> None:
         self.bus, self.keys, self.name, self.incarnation = bus, bus.keys, name, incarnation
+        self.unicast = unicast
         self.inbox: queue.Queue[Inbound] = queue.Queue()
         self.dropped = 0
         self.scope = Scope(grid) if grid is not None else None
@@ -95,7 +97,7 @@ class MemoryTransport:
     def hears(self, key: str) -> bool:
         """What the Zenoh transport's subscriptions (bus.subscriptions) would match."""
         exprs = subscriptions(self.keys, self.name, scoped=self.scope is not None,
-                              every_pose=self.every_pose)
+                              every_pose=self.every_pose, unicast=self.unicast)
         if self.scope is not None:
             exprs += [cell_subscription(self.keys, c, every_pose=self.every_pose)
                       for c in self.scope.listening]
@@ -120,10 +122,10 @@ class MemoryTransport:
         self.bus.deliver(Inbound("msg", key, payload), self.name)
 
     def publish_election(self, payload: bytes, to: str | None = None) -> None:
-        if self.scope is None:
-            key = self.keys.elect(self.name)
-        elif to is not None:
+        if to is not None and (self.scope is not None or self.unicast):
             key = self.keys.to(to, self.name)
+        elif self.scope is None:
+            key = self.keys.elect(self.name)
         else:
             assert self.scope.cell is not None, "move() first"
             key = self.keys.cell(self.scope.cell, "elect", self.name)

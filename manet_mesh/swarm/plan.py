@@ -95,6 +95,14 @@ def traffic_grid(sc: Scenario, opts: RunOptions) -> CellGrid | None:
     return grid_for([n.r_max for n in sc.nodes], [n.v_max for n in sc.nodes])
 
 
+def unicast_hops(opts: RunOptions) -> bool:
+    """Whether a unicast election message goes only to its addressee without cells:
+    lockstep (its barrier counts poses, and a hop to another node is dropped unread by
+    every other receiver anyway); virtual time keeps every message to everyone, because its
+    windows are ordered by everything each node received."""
+    return opts.clock == "lockstep"
+
+
 def check_clock(faults: Sequence[Fault], opts: RunOptions, T: float) -> None:
     """Refuse the link faults and link options a clock cannot carry out (OptionError)."""
     if opts.clock == "lockstep" and opts.nemesis is not None:

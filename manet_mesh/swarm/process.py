@@ -44,7 +44,7 @@ from manet_mesh.swarm.electionport import ElectionPort
 from manet_mesh.swarm.faults import Fault, link_boundaries
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
-from manet_mesh.swarm.plan import link_model, run_faults, traffic_grid
+from manet_mesh.swarm.plan import link_model, run_faults, traffic_grid, unicast_hops
 from manet_mesh.swarm.skew import skews
 from manet_mesh.swarm.startmsg import decode_start
 from manet_mesh.wire import Bye, ChainMsg, Pose, Reject, SeqFilter, decode
@@ -742,7 +742,8 @@ def _main(cfg: NodeConfig) -> int:
                     connect=cfg.connect, express=cfg.options.clock == "virtual",
                     mode="peer" if cfg.options.topology == "mesh" else "client",
                     grid=traffic_grid(cfg.scenario, cfg.options), every_pose=cfg.name == "base",
-                    pose_to_all=cfg.name == "agent", secure=cfg.options.secure) as tr):
+                    pose_to_all=cfg.name == "agent", secure=cfg.options.secure,
+                    unicast=unicast_hops(cfg.options)) as tr):
         log.scenario(cfg.scenario.to_record())
         proc = NodeProcess(cfg, tr, log)
 

@@ -62,7 +62,8 @@ class Transport:
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
                  express: bool = False, mode: str = "peer", grid: CellGrid | None = None,
                  every_pose: bool = False, pose_to_all: bool = False,
-                 observer: bool = False, secure: str | None = None) -> None:
+                 observer: bool = False, secure: str | None = None,
+                 unicast: bool = False) -> None:
         """`express`: send each message at once, unbatched, and never drop it for congestion
         (virtual time: every window waits for every message it counts, so a message dropped
         by a congested queue, as happened beside CPU-bound processes, stalls the run).
@@ -70,7 +71,9 @@ class Transport:
         `every_pose`: hear every node's pose whatever the cells (the base, an observer);
         `pose_to_all`: this node's poses go to every node (the agent's `done_at` ends the
         run everywhere); `observer`: not a node, hears the broadcasts (bus.subscriptions).
-        `secure`: --secure's certificate directory; the session presents `name`'s."""
+        `secure`: --secure's certificate directory; the session presents `name`'s.
+        `unicast`: without cells, a unicast election message still goes to its addressee
+        only (lockstep: every node decoded every hop of every round, O(N^2) a round)."""
         self.keys = Keys(run_id)
         self.prefix = self.keys.prefix
         self.name = name
@@ -84,6 +87,7 @@ class Transport:
         self.every_pose = every_pose
         self.pose_to_all = pose_to_all
         self.observer = observer
+        self.unicast = unicast
         self._cell_subs: dict[Cell, Any] = {}
         self._cell_pubs: dict[tuple[Cell, str], Any] = {}  # the current cell's only
         self._to_pubs: dict[str, Any] = {}  # by key: unicast election, the agent's poses
@@ -99,7 +103,8 @@ class Transport:
                                         congestion_control=congestion, express=self._express)
         self._congestion = congestion
         for expr in subscriptions(self.keys, self.name, scoped=self.scope is not None,
-                                  every_pose=self.every_pose, observer=self.observer):
+                                  every_pose=self.every_pose, observer=self.observer,
+                                  unicast=self.unicast):
             self._keep.append(s.declare_subscriber(expr, self._on_sample))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
         self._keep.append(s.declare_subscriber(self.keys.start(), self._on_start))
@@ -182,7 +187,9 @@ class Transport:
             self._cell_publisher("pose").put(payload)
 
     def publish_election(self, payload: bytes, to: str | None = None) -> None:
-        if self.scope is None:
+        if to is not None and (self.scope is not None or self.unicast):
+            self._publisher(self.keys.to(to, self.name)).put(payload)
+        elif self.scope is None:
             self._elect_pub.put(payload)
         elif to is not None:
             self._publisher(self.keys.to(to, self.name)).put(payload)
