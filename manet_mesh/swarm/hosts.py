@@ -22,6 +22,7 @@ from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.options import OptionError, RunOptions
 
 LEADER = "base"  # the host that runs this node announces the start
+AUTO_ROUTER_NODES = 30  # --topology auto: a router above this many nodes [1]
 
 
 def local_names(sc: Scenario, opts: RunOptions) -> tuple[str, ...]:
@@ -85,6 +86,8 @@ def check_hosts(sc: Scenario, opts: RunOptions, given: Sequence[str]) -> tuple[R
             raise OptionError(f"{flag} needs --topology router (the router carries the "
                               "access control and joins the hosts), got --topology mesh")
         opts = replace(opts, topology="router")
+    if opts.topology == "auto":  # a full peer mesh degrades past ~40 processes on one host
+        opts = replace(opts, topology="router" if len(names) > AUTO_ROUTER_NODES else "mesh")
     if opts.secure is not None:
         secure = Path(opts.secure).resolve()
         opts = replace(opts, secure=str(secure))

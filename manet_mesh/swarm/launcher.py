@@ -101,7 +101,7 @@ class Launcher:
                 *(["--await-start"] if math.isnan(t0) else ["--t0", repr(t0)]),
                 "--parent-pid", str(parent or os.getpid()),
                 "--startup-timeout", repr(self.startup_timeout), *node_argv(self.opts)]
-        if name == "base" and self.opts.topology == "mesh":
+        if name == "base" and self.opts.topology != "router":
             argv += ["--listen", self.hub]
         else:  # with a router every node is its client
             argv += ["--connect", self.hub]

@@ -36,7 +36,7 @@ class Monitor:
         self.names = [n.name for n in scenario.nodes]
         self.enabled = True  # listen to the swarm (the launcher's start handshake needs it)
         self.show = progress != "none"  # print progress lines
-        mesh = topology == "mesh"
+        mesh = topology != "router"
         # The bridge needs every pose: decoding them all costs the launcher O(N) a step,
         # which a large swarm on 2 cores cannot spare; past FULL_VIEW it shows the agent only.
         self.full_view = len(self.names) <= FULL_VIEW

@@ -132,11 +132,12 @@ class RunOptions:
     duplicate: float = opt(0.0, Spec(
         "share of messages that reach the receiver twice (its sequence filter drops the copy)",
         unit="1", lo=0.0, hi=1.0, hi_open=True))
-    topology: Literal["mesh", "router"] = opt("mesh", Spec(
+    topology: Literal["auto", "mesh", "router"] = opt("auto", Spec(
         "how the node processes' Zenoh sessions meet: mesh, peers linked directly to each "
         "other (the base listens, gossip completes the mesh); router, every node a client of "
         "a router process of our own (`manet-mesh router`), one link each (for large swarms, "
-        "docs/swarm.md)", choices=("mesh", "router")))
+        "docs/swarm.md); auto, mesh up to 30 nodes and router above",
+        choices=("auto", "mesh", "router")))
     traffic: Literal["neighbours", "everyone"] = opt("neighbours", Spec(
         "real time: a node is sent only what it could hear (poses and election broadcasts "
         "under spatial cell keys, unicast election messages under the addressee's key), or "

@@ -738,9 +738,9 @@ def _main(cfg: NodeConfig) -> int:
     with (NodeLogWriter(node_dir / f"{cfg.name}{suffix}.mcap", name=cfg.name, run_id=cfg.run_id,
                         incarnation=incarnation, clock=cfg.options.clock) as log,
           Transport(cfg.run_id, cfg.name, incarnation,
-                    listen=cfg.listen if cfg.options.topology == "mesh" else None,
+                    listen=cfg.listen if cfg.options.topology != "router" else None,
                     connect=cfg.connect, express=cfg.options.clock == "virtual",
-                    mode="peer" if cfg.options.topology == "mesh" else "client",
+                    mode="peer" if cfg.options.topology != "router" else "client",
                     grid=traffic_grid(cfg.scenario, cfg.options), every_pose=cfg.name == "base",
                     pose_to_all=cfg.name == "agent", secure=cfg.options.secure,
                     unicast=unicast_hops(cfg.options)) as tr):

@@ -57,7 +57,7 @@ class CoordinatorHost:
         self._keep: list[Any] = []
 
     def __enter__(self) -> CoordinatorHost:
-        mesh = self.topology == "mesh"
+        mesh = self.topology != "router"
         self._session = zenoh.open(zenoh_config("tcp/127.0.0.1:0" if mesh else None, [self.hub],
                                                 mode="peer" if mesh else "client",
                                                 secure=self.secure, identity="launcher"))
