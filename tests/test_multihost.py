@@ -73,7 +73,7 @@ def test_three_namespace_hosts_with_a_partition_merge_into_one_checked_run(
     summary = json.loads((out / "summary.json").read_text())
     assert summary["route_done"], summary["goal_times"]
     bridge = next(c for c in check["checks"] if c["name"] == "bridge (eq. 13)")
-    assert bridge["passed"] and "netns-partition h2" in bridge["detail"], bridge
+    assert bridge["passed"] and "inside (netns-partition antenna-3" in bridge["detail"], bridge
     assert (out / "run.mcap").is_file()
     meta = json.loads((out / "run.json").read_text())
     assert len(meta["nodes"]) == 9 and len(meta["hosts"]) == 3
