@@ -80,12 +80,13 @@ def percentile(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))]
 
 
-def lockstep_rate(n: int, steps: int, chain: str) -> float:
+def lockstep_rate(n: int, steps: int, chain: str, topology: str = "mesh") -> float:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sc = load_scenario(field_scenario(tmp, n, (steps - 1) * 0.3))
         status, _ = run_launch(plan_launch(sc, {"clock": "lockstep", "chain": chain,
-                                                      "progress": "none"}), tmp / "run")
+                                                      "progress": "none",
+                                                      "topology": topology}), tmp / "run")
         log = read_node_log(tmp / "run" / "nodes" / "agent.mcap", ["state"])
         if status != 0 or log.first_wall_ns is None or log.last_wall_ns is None:
             timeouts = [str(e["detail"]) for g in (tmp / "run" / "nodes").glob("*.mcap")
@@ -208,7 +209,7 @@ def main() -> None:
     ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
                     help="chain owner of the runs (the launcher's default: election)")
     ap.add_argument("--topology", choices=("mesh", "router"), default="mesh",
-                    help="Zenoh topology of the real-time runs")
+                    help="Zenoh topology of the runs")
     ap.add_argument("--traffic", choices=("neighbours", "everyone"), default="neighbours",
                     help="real time: neighbour-only traffic or full fan-out")
     ap.add_argument("--spacing", type=float, default=9.0,
@@ -220,7 +221,7 @@ def main() -> None:
     print(f"chain owner: {a.chain}", flush=True)
     for n in (int(x) for x in a.sizes.split(",") if x):
         try:
-            rate = lockstep_rate(n, a.steps, a.chain)
+            rate = lockstep_rate(n, a.steps, a.chain, a.topology)
         except RuntimeError as exc:  # a failed size is a result too: report it, go on
             print(f"lockstep  {n:3d} antennas: FAILED: {exc}", flush=True)
             figures[f"lockstep_{a.chain}_steps_per_s_{n}"] = float("nan")
