@@ -143,3 +143,37 @@ def test_the_election_refuses_an_epoch_far_ahead_as_suspicious() -> None:
     out = node.on_message(Commit("base", None, EPOCH_JUMP, ("antenna-1",), None, True,
                                  False, (), (10.0,)), 1.1)
     assert node.committed is not None and node.committed.epoch == EPOCH_JUMP
+
+
+def test_a_base_with_no_epoch_left_starts_no_round_and_does_not_raise() -> None:
+    """Reachable only through forged epochs (each within 2**20 of the last): the base's
+    next epoch would not encode, so it says so instead of crashing at its send."""
+    from manet_mesh.election.protocol import ElectionNode
+    from manet_mesh.wire import EPOCH_LIMIT
+    from tests.test_election import line, params, table
+
+    pos = line(2)
+    base = ElectionNode("base", "base", params=params(2), persisted_epoch=EPOCH_LIMIT - 1)
+    notes = []
+    for k in range(40):  # [s] well past settle and a round period
+        t = 0.1 * k
+        notes += base.on_tick(t, pos["base"], table(pos, "base", t), frozenset(pos)).events
+    assert base.round is None and notes
+    assert all(n.kind == "round_aborted" and "no epoch left" in n.reason for n in notes)
+
+
+def test_the_outbox_never_numbers_into_the_next_start() -> None:
+    from types import SimpleNamespace
+
+    from manet_mesh.swarm.outbox import START_SEQ_BITS, Outbox
+    from manet_mesh.wire import Bye
+
+    sent: list[bytes] = []
+    tr = SimpleNamespace(publish=sent.append, publish_pose=sent.append)
+    log = SimpleNamespace(tx=lambda *a: None)
+    box = Outbox(tr, log, start_number=2)  # type: ignore[arg-type]
+    box.seq = (3 << START_SEQ_BITS) - 1  # the last number of start 2
+    assert box.send(Bye("base", 0, 1.0, "x")).seq == (3 << START_SEQ_BITS) - 1
+    with pytest.raises(RuntimeError, match="next start's numbers"):
+        box.send(Bye("base", 0, 1.0, "x"))
+    assert len(sent) == 1

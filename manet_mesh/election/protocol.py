@@ -70,6 +70,7 @@ from manet_mesh.election.messages import (
     Report,
     Role,
 )
+from manet_mesh.wire.messages import EPOCH_LIMIT
 
 Phase = Literal["persist", "walk", "probe"]
 
@@ -220,6 +221,11 @@ class ElectionNode(NodeCore):
 
     def _start(self, now: float, reason: str, out: Output) -> None:
         epoch = self._next_epoch()
+        if epoch >= EPOCH_LIMIT:  # only forged epochs, each within EPOCH_JUMP, get here
+            self._last_start, self._reason, self._soft = now, None, None
+            out.events.append(Note("round_aborted", self.seen, (
+                f"no epoch left below 2**40 after {self.seen}: no round can start")))
+            return
         self._advance(epoch, now, out)
         members = tuple(a for a in self.params.antennas if a in self.view.alive)
         first = self.committed is None and self._persisted_at_start == 0

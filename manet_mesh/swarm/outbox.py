@@ -39,10 +39,16 @@ class Outbox:
     def __init__(self, transport: NodeTransport, log: TxLog, *, start_number: int = 0) -> None:
         self.tr, self.log = transport, log
         self.seq = first_seq(start_number)  # the number the next message gets [1]
+        self._end = self.seq + (1 << START_SEQ_BITS)  # the next start's first number [1]
         self.election_sent = 0  # of them on the election channel [1]
+
+    def _check(self) -> None:
+        if self.seq >= self._end:  # 2**48 messages: never, but never silently either
+            raise RuntimeError(f"outbox: {self.seq} would enter the next start's numbers")
 
     def send(self, msg: Pose | ChainMsg | Bye) -> Pose | ChainMsg | Bye:
         """Number `msg` (its own seq is ignored), publish it; returns what was sent."""
+        self._check()
         msg = replace(msg, seq=self.seq)
         data = encode(msg)
         if isinstance(msg, Pose):
@@ -54,6 +60,7 @@ class Outbox:
         return msg
 
     def send_election(self, msg: ElectionMsg, now: float) -> None:
+        self._check()
         data = encode_election(msg, self.seq, now)
         self.tr.publish_election(data, msg.to)
         self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
