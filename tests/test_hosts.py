@@ -113,3 +113,14 @@ def test_parts_that_do_not_belong_together_are_refused(tmp_path: Path) -> None:
         collect(tmp_path / "out2", [a, c])
     with pytest.raises(ValueError, match="no run.json"):
         collect(tmp_path / "out3", [a, tmp_path])
+
+
+def test_a_router_that_does_not_answer_stops_the_launch_before_any_node(
+        two_walls: Scenario, tmp_path: Path) -> None:
+    from manet_mesh.swarm.launcher import free_port, run_launch
+
+    part = {**PART, "connect": f"tcp/127.0.0.1:{free_port()}", "duration": 3.0}
+    with pytest.raises(RuntimeError, match=r"the router tcp/127\.0\.0\.1:\d+ \(--connect\) "
+                                           r"does not answer"):
+        run_launch(plan_launch(two_walls, part), tmp_path / "run", startup_timeout=0.5)
+    assert not (tmp_path / "run" / "pids.json").exists()  # nothing was started

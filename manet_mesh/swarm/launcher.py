@@ -34,6 +34,7 @@ from manet_mesh.swarm.resources import RESOURCES_CSV, ResourceSampler
 from manet_mesh.swarm.restart import Restart, RestartSchedule
 
 GRACE = 5.0  # SIGTERM -> SIGKILL [wall s]
+CONNECT_WAIT = 30.0  # --connect: how long another host's router may take to answer [wall s]
 HELPERS = ("router", "zygote")  # pids.json names of processes that are not nodes
 
 
@@ -129,6 +130,17 @@ class Launcher:
         (self.out / "nodes").mkdir(parents=True, exist_ok=True)
         if self.opts.topology == "router" and self.opts.connect is None:
             self._start_router(env)
+        elif self.opts.connect is not None:  # another host's router: it must answer first
+            from manet_mesh.swarm.router import wait_until_listening
+
+            try:
+                wait_until_listening(self.hub, time.monotonic() + min(self.startup_timeout,
+                                                                      CONNECT_WAIT))
+            except TimeoutError:
+                raise RuntimeError(
+                    f"the router {self.hub} (--connect) does not answer within "
+                    f"{CONNECT_WAIT:g} s: start `manet-mesh router --listen ...` on its host "
+                    "first") from None
         if self.opts.spawn == "zygote":
             self._start_zygote(env)
         for spec in self.sc.nodes:
