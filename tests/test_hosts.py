@@ -109,9 +109,9 @@ def test_parts_that_do_not_belong_together_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="parts of different runs"):
         collect(tmp_path / "out", [a, b])
     c = _part(tmp_path / "c", "r1", ["base"], [])
-    with pytest.raises(ValueError, match="node base has logs in .*a and in .*c"):
+    with pytest.raises(ValueError, match=r"node base has logs in .*a and in .*c"):
         collect(tmp_path / "out2", [a, c])
-    with pytest.raises(ValueError, match="no run.json"):
+    with pytest.raises(ValueError, match=r"no run\.json"):
         collect(tmp_path / "out3", [a, tmp_path])
 
 
