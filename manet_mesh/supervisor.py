@@ -48,7 +48,9 @@ class Supervisor:
         margin = self.margin if self.view is not None else 0.0
         decision = virtual_chain(positions, self.r_max - margin, prev, members)
         order, link = decision.order, decision.agent_link
-        reason = "greedy chain of every antenna" if decision.complete else "kept previous"
+        reason = ("greedy chain of every antenna" if decision.complete
+                  else "a longer partial chain" if prev is not None and len(order) > len(prev)
+                  else "kept previous")
         if not decision.complete and not chain_is_connected(positions, self.r_max, order):
             order = greedy_chain(positions, self.r_max, members)
             link = closest_antenna(positions, order) if order else None

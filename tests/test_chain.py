@@ -18,6 +18,8 @@ from manet_mesh.network.chain import (
     virtual_chain,
 )
 from manet_mesh.network.radio import bridge_holds
+from manet_mesh.node import ChainView
+from manet_mesh.supervisor import Supervisor
 
 
 def nodes(*xy: tuple[float, float]) -> np.ndarray:
@@ -158,6 +160,18 @@ def test_virtual_chain_keeps_the_previous_one_when_incomplete() -> None:
     assert d.complete is False
     assert d.order == (1, 2)  # k(t_k) := k(t_{k-1})
     assert d.agent_link == 2  # step 4 still picks the agent's closest antenna
+
+
+def test_virtual_chain_takes_a_partial_chain_longer_than_a_partial_previous_one() -> None:
+    """A kept chain that is itself partial (an antenna lost or paused) gives way to a partial
+    greedy chain with more antennas: the antenna back in range is chained again."""
+    pos = nodes((0, 0), (10, 0), (20, 0), (60, 0), (61, 1))  # antenna 3 out of range
+    d = virtual_chain(pos, radii(pos), previous=(1,))
+    assert (d.order, d.complete) == ((1, 2), False)
+    assert virtual_chain(pos, radii(pos), previous=(2, 1)).order == (2, 1)  # as long: kept
+    sup = Supervisor(radii(pos), view=ChainView(4, (1,), 1))
+    view, reason = sup.update(pos)
+    assert view == ChainView(5, (1, 2), 2) and reason == "a longer partial chain"
 
 
 def test_virtual_chain_without_previous_takes_the_partial_chain() -> None:

@@ -805,6 +805,30 @@ def test_the_probes_report_keeps_the_previous_chain_only_if_every_link_held(
         assert base.committed == out.decision
 
 
+def test_a_partial_walk_longer_than_the_kept_partial_chain_is_committed_without_a_probe(
+        ) -> None:
+    """As the supervisor (network/chain.virtual_chain): the kept chain was partial itself,
+    so a walk that chains more antennas is taken; its Probe is not even sent."""
+    p = params(3, period=1.0, margin=2.0)
+    pos = line(3)
+    base = ElectionNode("base", "base", params=p)
+    base.on_tick(0.0, pos["base"], table(pos, "base", 0.0), frozenset(pos))
+    base.persisted(1, 0.01)
+    out = base.on_message(Report("antenna-1", "base", 1, "walk", ("antenna-1",), (18.0,), (),
+                                 True), 0.05)
+    assert out.decision is not None and out.decision.order == ("antenna-1",)
+    out = base.on_tick(1.0, pos["base"], table(pos, "base", 1.0), frozenset(pos))
+    assert out.effects == [PersistEpoch(2)]
+    base.persisted(2, 1.0)
+    walk = Report("antenna-1", "base", 2, "walk", ("antenna-1", "antenna-2"), (18.0, 18.0),
+                  (), True)
+    out = base.on_message(walk, 1.1)
+    assert _notes(out) == [("chain_committed", "epoch 2: a longer partial chain")]
+    assert not [m for m in out.messages if isinstance(m, Probe)]
+    assert out.decision == Committed(2, ("antenna-1", "antenna-2"), None, False,
+                                     unchained=("antenna-3",), links=(18.0, 18.0), margin=2.0)
+
+
 def test_an_antenna_relays_each_stretched_report_once_toward_the_base() -> None:
     p = params(3)
     a2 = ElectionNode("antenna-2", "antenna", params=p)

@@ -16,6 +16,8 @@ A round of epoch e (docs/election.md has the sequence diagram):
 4. else, if a previous chain exists, a Probe walks it (lost members dropped) and each node
    judges its next link; the kept chain is committed if every link holds (the paper keeps
    k(t_k-1)), else the partial walk (the kept chain is broken; un-chained members listed);
+   a partial walk that chains more antennas than the kept chain is committed either way
+   (the kept chain was partial itself: as the supervisor, network/chain.virtual_chain);
    a round started by a loss or a broken link sends its Probe beside the walk, so that a
    partial walk costs no second pass (the decision is the same; only its time differs);
 5. the agent's link is the chained antenna closest to it (step 4); a decision equal to the
@@ -266,6 +268,9 @@ class ElectionNode(NodeCore):
             self._decide_walk(r, "previous chain broken: partial chain", now, out)
         elif msg.route != r.path:
             self._abort("probe report of another path", out)
+        elif r.walk is not None and len(r.walk[0]) > len(r.path):
+            # the kept chain is partial and the walk chained more: as the supervisor does
+            self._decide_walk(r, "a longer partial chain", now, out)
         else:
             prev = self.committed.agent_link if self.committed is not None else None
             link = choose_agent_link(msg.agent, r.path, prev, self.rank)
@@ -308,6 +313,8 @@ class ElectionNode(NodeCore):
         path = self._probe_path(r)
         if not path:
             self._decide_walk(r, "no previous chain: partial chain", now, out)
+        elif len(chain) > len(path):  # whether the kept chain holds or not: the walk is taken
+            self._decide_walk(r, "a longer partial chain", now, out)
         elif not self._start_probe(r, path, now, out):
             self._decide_walk(r, "previous chain broken: partial chain", now, out)
         else:

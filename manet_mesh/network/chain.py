@@ -86,14 +86,19 @@ def virtual_chain(
     positions: FloatArray, r_max: FloatArray, previous: Chain | None,
     members: Chain | None = None,
 ) -> ChainDecision:
-    """Section 3.2 steps 1-4: the new greedy chain when complete, else the previous one.
+    """Section 3.2 steps 1-4: the new greedy chain when complete, else the previous one,
+    unless the previous one is itself partial and the greedy pass chains more antennas.
 
     `members` are the antennas alive (default: all); "complete" means every one of them.
+    The paper keeps the previous chain because it was complete; a partial one kept after a
+    loss or a pause held an antenna that came back out of the chain for good (seen: a
+    paused antenna, back 12 s later, never chained again in the 17 s left of the run).
     """
     n = np.asarray(positions).shape[0] - 2 if members is None else len(members)
     fresh = greedy_chain(positions, r_max, members)
     complete = len(fresh) == n
-    order = fresh if complete or previous is None else previous
+    longer = previous is not None and len(fresh) > len(previous)
+    order = fresh if complete or previous is None or longer else previous
     candidates = order or fresh
     link = closest_antenna(positions, candidates) if candidates else None
     return ChainDecision(order, link, complete)
