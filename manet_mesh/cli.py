@@ -17,7 +17,6 @@ from manet_mesh.initial import InitialisationError
 from manet_mesh.scenario import ScenarioError, builtin_names, load_scenario
 from manet_mesh.security.certs import add_parser as add_certs_parser
 from manet_mesh.study.cli import add_parser as add_study_parser
-from manet_mesh.swarm.collect import add_parser as add_merge_parser
 from manet_mesh.swarm.options import OptionError, add_flags
 from manet_mesh.swarm.router import add_parser as add_router_parser
 
@@ -193,6 +192,19 @@ def _launch(args: argparse.Namespace) -> int:
     return verdict
 
 
+def _merge(args: argparse.Namespace) -> int:
+    """`manet-mesh merge OUT DIR...`: the hosts' parts of one run (swarm/collect.py)."""
+    from manet_mesh.swarm.collect import collect
+
+    out = Path(args.out)
+    try:
+        events = collect(out, [Path(d) for d in args.dirs])
+    except ValueError as exc:
+        print(f"manet-mesh {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return finish_run(out, events, plots=not args.no_plots)
+
+
 def finish_run(out: Path, events: Sequence[dict[str, Any]], *, plots: bool,
                interrupted: bool = False) -> int:
     """After the node processes: merge their logs (and the launchers' `events`) into
@@ -326,7 +338,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_study_parser(sub)
     add_scenario_parser(sub)
     add_router_parser(sub)
-    add_merge_parser(sub)
+    p = sub.add_parser("merge", help="merge the output directories of one run's hosts into "
+                                     "one run log (then summary and check, as after launch)")
+    p.add_argument("out", help="output directory (may be one of the parts)")
+    p.add_argument("dirs", nargs="+", help="each host's launch output directory")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_merge)
     add_certs_parser(sub)
     p = sub.add_parser("diff", help="compare the node logs of two runs record by record "
                                     "(identical for identical inputs on a deterministic clock)")

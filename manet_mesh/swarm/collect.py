@@ -14,10 +14,8 @@ logs from one host only.
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -84,24 +82,3 @@ def _join_resources(out: Path, dirs: Sequence[Path]) -> None:
     rows = [r for lines in parts for r in lines[1:] if r and lines[0] == header]
     rows.sort(key=lambda r: float(r.split(",", 1)[0]))  # by wall time
     (out / RESOURCES_CSV).write_text("\n".join([header, *rows]) + "\n")
-
-
-def add_parser(sub: Any) -> None:
-    p = sub.add_parser("merge", help="merge the output directories of one run's hosts into "
-                                     "one run log (then summary and check, as after launch)")
-    p.add_argument("out", help="output directory (may be one of the parts)")
-    p.add_argument("dirs", nargs="+", help="each host's launch output directory")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.set_defaults(func=_cli)
-
-
-def _cli(args: argparse.Namespace) -> int:
-    from manet_mesh.cli import EXIT_BAD_INPUT, finish_run
-
-    out = Path(args.out)
-    try:
-        events = collect(out, [Path(d) for d in args.dirs])
-    except ValueError as exc:
-        print(f"manet-mesh {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    return finish_run(out, events, plots=not args.no_plots)
