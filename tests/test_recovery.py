@@ -241,6 +241,11 @@ def test_losses_faults_not_sent_and_faults_only_in_run_json(tmp_path: Path) -> N
     assert tl.not_injected == 2
     assert tl.grace_s == pytest.approx(LEASE_S + ROUND_PERIOD_S + 3.0 * 10 * 0.1)
     assert grace_s(run) == tl.grace_s
+    # the lease is wall time: x speed in real time, in sim time
+    assert grace_s(run, {"clock": "realtime", "speed": 4.0}) == pytest.approx(
+        4 * LEASE_S + ROUND_PERIOD_S + 2.0)
+    assert grace_s(run, {"clock": "lockstep", "speed": 4.0}) == pytest.approx(
+        LEASE_S + 0.3 + 2.0)
     lost_w, pause_w = tl.windows
     assert (lost_w.kind, lost_w.scheduled, lost_w.start) == ("lost", False, 3.9)
     assert (pause_w.kind, pause_w.source, pause_w.start, pause_w.end) == (

@@ -176,7 +176,9 @@ def grace_s(run: RunData, options: dict[str, Any] | None = None) -> float:
     n = sum(1 for k in run.kinds if k == "antenna")
     hop = _num(opts.get("tc")) + _num(opts.get("jitter"))  # [s]
     round_period = period if opts.get("clock") == "lockstep" else ROUND_PERIOD_S
-    return LEASE_S + round_period + max(ROUND_TIMEOUT_MIN_S, 3.0 * (3 * n + 1) * hop)
+    # the lease is wall time: in real time at speed x it is x times as long in sim time
+    speed = (_num(opts.get("speed")) or 1.0) if opts.get("clock") == "realtime" else 1.0
+    return LEASE_S * speed + round_period + max(ROUND_TIMEOUT_MIN_S, 3.0 * (3 * n + 1) * hop)
 
 
 def _num(value: Any) -> float:
