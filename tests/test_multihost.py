@@ -16,7 +16,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ from typing import Any
 import pytest
 
 from manet_mesh.runlog.nodelog import read_node_log
-from manet_mesh.testbed.demo import DemoConfig, run_demo
+from manet_mesh.testbed.demo import DemoConfig, announced_t0, run_demo, wait_for
 from manet_mesh.testbed.netns import available
 from tests.procs import alive
 
@@ -93,22 +92,6 @@ def test_a_demo_that_fails_midway_leaves_no_namespace_or_process(tmp_path: Path)
     assert _own_namespaces() == [] and _children_of_tests() == []
 
 
-def _t0(run_json: Path) -> float | None:
-    try:
-        return json.loads(run_json.read_text()).get("t0_wall")  # type: ignore[no-any-return]
-    except (OSError, ValueError):
-        return None
-
-
-def _wait(what: str, ok: Any, timeout: float) -> Any:
-    deadline, tick = time.monotonic() + timeout, threading.Event()
-    while not (value := ok()):
-        if time.monotonic() > deadline:
-            raise TimeoutError(what)
-        tick.wait(0.05)
-    return value
-
-
 @pytest.mark.slow
 def test_with_secure_an_outsider_cannot_join_and_a_node_cannot_speak_for_another(
         tmp_path: Path) -> None:
@@ -131,7 +114,7 @@ def test_with_secure_an_outsider_cannot_join_and_a_node_cannot_speak_for_another
          "--no-plots"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         start_new_session=True)
     try:
-        t0 = _wait("no start", lambda: _t0(out / "run.json"), 120.0)
+        t0 = wait_for("no start", lambda: announced_t0(out / "run.json"), time.monotonic() + 120.0)
         meta = json.loads((out / "run.json").read_text())
         hub, keys = meta["zenoh_endpoints"][0], Keys(meta["run_id"])
         assert hub.startswith("tls/localhost:") and meta["secure"] is True
@@ -150,7 +133,7 @@ def test_with_secure_an_outsider_cannot_join_and_a_node_cannot_speak_for_another
 
         with pytest.raises(zenoh.ZError):
             client(None)  # no certificate: the handshake fails
-        _wait("t = 10 s", lambda: time.time() > t0 + 10.0 / 4, 60.0)
+        wait_for("t = 10 s", lambda: time.time() > t0 + 10.0 / 4, time.monotonic() + 60.0)
         forged = Commit("base", None, 10**9, ("antenna-7", "antenna-6"), "antenna-6", True,
                         False, (), (10.0, 10.0, 10.0))
         with client("antenna-3") as s:

@@ -48,7 +48,7 @@ class DemoConfig:
     python: str = sys.executable
 
 
-def _wait_for(what: str, ok: Any, deadline: float, period: float = 0.05) -> Any:
+def wait_for(what: str, ok: Any, deadline: float, period: float = 0.05) -> Any:
     """`ok()`'s first truthy value, or TimeoutError naming `what` after the deadline."""
     tick = threading.Event()
     while True:
@@ -60,7 +60,7 @@ def _wait_for(what: str, ok: Any, deadline: float, period: float = 0.05) -> Any:
         tick.wait(period)  # poll period of the condition [wall s]
 
 
-def _t0(run_json: Path) -> float | None:
+def announced_t0(run_json: Path) -> float | None:
     try:
         t0 = json.loads(run_json.read_text()).get("t0_wall")
     except (OSError, ValueError):
@@ -96,7 +96,7 @@ def run_demo(cfg: DemoConfig) -> int:
             bed.run("h1", [*cli, "router", "--listen", endpoint, *router_secure],
                     stdout=fh, stderr=fh)
         start = time.monotonic()
-        _wait_for("the router never listened", lambda: b"listening on" in
+        wait_for("the router never listened", lambda: b"listening on" in
                   router_log.read_bytes(), start + min(30.0, cfg.startup))
         launchers = {}
         for host in HOSTS:
@@ -106,8 +106,8 @@ def run_demo(cfg: DemoConfig) -> int:
                     repr(cfg.speed), "--nodes", ",".join(SPLIT[host]), "--connect", endpoint,
                     "--run-id", run_id, "--out", str(out / host), "--no-plots", *secure],
                     stdout=fh, stderr=fh)
-        t0 = _wait_for("no start time was announced (see OUT/h*.log)",
-                       lambda: _t0(out / "h1" / "run.json"), start + cfg.startup)
+        t0 = wait_for("no start time was announced (see OUT/h*.log)",
+                       lambda: announced_t0(out / "h1" / "run.json"), start + cfg.startup)
         cut = t0 + cfg.at / cfg.speed  # [wall s]
         threading.Event().wait(max(0.0, cut - time.time()))  # a scheduled fault, not a sync
         bed.partition(cfg.partition)
