@@ -261,7 +261,8 @@ def test_a_lost_token_times_out_and_the_round_is_retried_with_a_higher_epoch() -
         cls = Stalled if name == "antenna-2" else ElectionNode
         return cls(name, role, params=p, persisted_epoch=epoch)
 
-    net = SimNet(params(3, round_timeout=0.6, max_resends=2), line(3), seed=0, tick=0.05,
+    # resends outlast the timeout: the hop is not given up before the round is
+    net = SimNet(params(3, round_timeout=0.6, max_resends=20), line(3), seed=0, tick=0.05,
                  faults=Faults(delay=0.005), factory=make)
     net.run(3.0)
     aborted = [(t, d) for t, n, k, d in net.log if k == "round_aborted"]
@@ -269,6 +270,57 @@ def test_a_lost_token_times_out_and_the_round_is_retried_with_a_higher_epoch() -
     d = base_of(net).committed
     assert d is not None and d.complete and d.epoch >= 2
     assert all(c.epoch >= 2 for _, _, c in net.decisions)  # nothing of the lost round
+
+
+def test_a_token_given_up_ends_the_walk_before_the_round_times_out() -> None:
+    def make(name: str, role: Role, p: ElectionParams, epoch: int) -> ElectionNode:
+        cls = Stalled if name == "antenna-2" else ElectionNode
+        return cls(name, role, params=p, persisted_epoch=epoch)
+
+    net = SimNet(params(3, round_timeout=2.0, max_resends=2), line(3), seed=0, tick=0.05,
+                 faults=Faults(delay=0.005), factory=make)
+    net.run(3.0)
+    assert not [d for _, _, k, d in net.log if k == "round_aborted"]
+    given_up = [(t, n) for t, n, k, d in net.log if k == "hop_abandoned"]
+    assert given_up and given_up[0][1] == "antenna-1" and given_up[0][0] < 1.0
+    first = net.decisions[0][2]  # antenna-1 reported the walk back: the partial chain
+    assert first.epoch == 1 and first.order == ("antenna-1",) and not first.complete
+    d = base_of(net).committed
+    assert d is not None and d.complete and d.epoch >= 2  # once antenna-2 answers
+
+
+def _unanswered(node: ElectionNode, msg: Message, now: float, pos: dict[str, Vec]
+                ) -> list[Message]:
+    """What `node` sends after `msg` while nobody acknowledges anything, until it stops."""
+    sent = [m for m in node.on_message(msg, now).messages if not isinstance(m, Ack)]
+    t = now
+    for _ in range(40):
+        t += 0.05
+        sent += node.on_tick(t, pos[node.name], table(pos, node.name, t), frozenset(pos)).messages
+    return [m for m in sent if not isinstance(m, Commit)]
+
+
+def test_a_probe_given_up_reports_the_kept_chain_broken_at_its_sender() -> None:
+    p, pos = params(3, max_resends=2), line(3)
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    path = ("antenna-1", "antenna-2", "antenna-3")
+    sent = _unanswered(a1, Probe("base", "antenna-1", 1, path, (18.0,), ()), 0.0, pos)
+    probes = [m for m in sent if isinstance(m, Probe)]
+    assert len(probes) == 3 and {m.to for m in probes} == {"antenna-2"}  # sent, resent twice
+    reports = [m for m in sent if isinstance(m, Report)]
+    assert reports and reports[0] == Report(
+        "antenna-1", "base", 1, "probe", ("antenna-1",), (18.0,), reports[0].agent, False)
+
+
+def test_a_token_given_up_goes_to_the_next_closest_member() -> None:
+    p, pos = params(3, max_resends=2), line(3, 11.0)  # antenna-3 in antenna-1's disk too
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    tok = Token("base", "antenna-1", 1, p.antennas, ("antenna-1",), (11.0,), (), 0.0)
+    sent = [m for m in _unanswered(a1, tok, 0.0, pos) if isinstance(m, Token)]
+    assert [m.to for m in sent] == ["antenna-2"] * 3 + ["antenna-3"] * 3
+    assert sent[-1].chain == ("antenna-1", "antenna-3") and sent[-1].links == (11.0, 22.0)
 
 
 # -- Section 3.2 when nothing is lost --------------------------------------------------------
@@ -862,15 +914,18 @@ def test_an_unacknowledged_hop_is_abandoned_after_max_resends_and_logged() -> No
     a1 = ElectionNode("antenna-1", "antenna", params=p)
     a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
     a1.on_message(_token(1), 0.0)
-    abandoned = []
+    abandoned, last = [], Output()
     for t in (0.1, 0.2, 0.3, 0.4):
-        abandoned += a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t),
-                                frozenset(pos)).events
+        last = a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t), frozenset(pos))
+        abandoned += last.events
     events = [e.pair() for e in abandoned]
     assert events == [("hop_abandoned", "epoch 1 token to antenna-2")]
     (note,) = abandoned
     assert note.fields() == {"epoch": 1, "hop": "token", "to": "antenna-2"}
-    assert a1.next_due() == math.inf
+    # no other member in its disk: the walk goes back to the base as it stands, until acked
+    assert [m for m in last.messages if isinstance(m, Report)] == [
+        Report("antenna-1", "base", 1, "walk", ("antenna-1",), (18.0,), (), True)]
+    assert a1.next_due() == pytest.approx(0.4 + p.resend)
 
 
 def test_a_base_that_hears_no_antenna_commits_an_empty_partial_chain() -> None:
@@ -1174,3 +1229,26 @@ def test_the_first_round_waits_settle_after_the_first_tick_even_with_a_table() -
         assert base.next_due() == pytest.approx(0.9)
     out = base.on_tick(0.9, pos["base"], table(pos, "base", 0.9), frozenset(pos))
     assert _notes(out) == [("round_started", "epoch 1: first round")]
+
+
+@pytest.mark.parametrize(("order", "holds"), [
+    (("antenna-1", "antenna-2", "antenna-3"), False),  # antenna-2 lost: antenna-1-3 is new
+    (("antenna-1", "antenna-3", "antenna-2"), True),  # a link of the chain in force
+])
+def test_a_probed_link_over_a_lost_antenna_holds_only_inside_the_walk_margin(
+        order: tuple[str, ...], holds: bool) -> None:
+    p = params(3, margin=2.0)
+    pos: dict[str, Vec] = {"base": (0.0, 0.0), "antenna-1": (18.0, 0.0),
+                           "antenna-2": (30.0, 0.0), "antenna-3": (41.0, 0.0),
+                           "agent": (90.0, 0.0)}  # antenna-1 to 3: 23 m, in r_max, not r_max - 2
+    a1 = ElectionNode("antenna-1", "antenna", params=p)
+    a1.on_message(Committed(1, order, order[-1], True).to_message("base"), 0.0)
+    a1.on_tick(0.0, pos["antenna-1"], table(pos, "antenna-1", 0.0), frozenset(pos))
+    path = tuple(a for a in order if a != "antenna-2") if not holds else order
+    out = a1.on_message(Probe("base", "antenna-1", 2, path, (18.0,), ()), 0.0)
+    sent = [m for m in out.messages if isinstance(m, Probe | Report)]
+    if holds:
+        assert sent == [Probe("antenna-1", "antenna-3", 2, path, (18.0, 23.0), ())]
+    else:
+        assert sent == [Report("antenna-1", "base", 2, "probe", ("antenna-1",), (18.0,), (),
+                               False)]

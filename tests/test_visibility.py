@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from manet_mesh.control.policy import (
@@ -80,6 +80,7 @@ def test_a_node_on_a_detour_point_aims_at_the_next_one() -> None:
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-19.0, 19.0), st.floats(-19.0, 89.0), st.floats(-19.0, 19.0),
        st.floats(-19.0, 89.0))
+@example(1.0, 77.0, 0.0, 0.0)  # 1 m from the end's point: the next lies behind the divider
 def test_the_first_waypoint_is_always_in_plain_sight(x: float, y: float, tx: float,
                                                      ty: float) -> None:
     g = corner_graph(U_TURN, OFFSET)

@@ -22,7 +22,7 @@ error at the limit and the link would deadlock with the robot jittering at the b
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -296,6 +296,39 @@ def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
             and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
 
 
+def rejoin_tasks(
+    me: int, p: Vec, now: float, known: Mapping[int, Heard], order: Sequence[int],
+    d_min: float, lim: Callable[[int, float], float], gain: float, tuning: Tuning,
+) -> list[Task]:
+    """An antenna the chain in force leaves out heads for the chain's far end.
+
+    The next round's walk (Section 3.2) hands its token from each node to the closest
+    un-chained antenna in range, so an antenna that merely keeps in range of the node closest
+    to it is chained only if the walk happens to pass it.  Next to the base, with the walk
+    going off to another antenna first, it never is: two-walls in real time with antenna-4
+    killed and antenna-2 paused, antennas 2 and 7 sat within range of the base, left out
+    by every round for the last 23 s, while the robot went on with five antennas.  The tail
+    (the chain's last node) always hands the token on to an antenna in its range, so that is
+    where a left-out antenna goes: to the chained node farthest along the chain that it
+    hears fresh, within `advance_to` d_min of it so that the next one comes into radio
+    range, and to the comfort zone of the tail once it hears the tail.  With nothing chained
+    heard fresh it keeps to the closest one it knows of, as before.
+    """
+    fresh = [j for j in (0, *order) if j in known and now - known[j].t <= tuning.stale_after]
+    if fresh:
+        along = {a: i for i, a in enumerate(order)}
+        j = max(fresh, key=lambda a: along.get(a, -1))
+        hi = lim(j, tuning.follow_margin)
+        if j != (order[-1] if order else 0):  # not yet the tail: close in to hear the next
+            hi = min(hi, tuning.advance_to * d_min)
+        return [link_task("rejoin", me, j, known[j], hi, gain)]
+    anchors = [j for j in (0, *order) if j in known]
+    if not anchors:
+        return []
+    j = min(anchors, key=lambda a: math.dist(p, known[a].pos))
+    return [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]
+
+
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
     """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
     return DistanceTask(name, h.pos, 0.0, hi, gain, (1.0, 0.0) if me > other else (-1.0, 0.0),
@@ -317,14 +350,12 @@ def antenna_levels(
         return min(own.d_max, limits[other].d_max) - margin
 
     hook = order.index(agent_link) if agent_link in order else len(order) - 1
-    if me not in order:  # not chained: rejoin the closest chained node heard of
-        anchors = [j for j in (0, *order) if j in known]
-        if not anchors:
+    if me not in order:  # not chained: go where the next walk reaches it
+        rejoin = rejoin_tasks(me, p, now, known, order, own.d_min, lim, gain, tuning)
+        if not rejoin:
             return [avoid]
-        j = min(anchors, key=lambda a: math.dist(p, known[a].pos))
         way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning)
-        return [avoid, way,
-                [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]]
+        return [avoid, way, rejoin]
     pos = order.index(me)
     prev = order[pos - 1] if pos > 0 else 0
     keep_prev: list[Task] = []

@@ -180,9 +180,13 @@ def first_waypoint(graph: CornerGraph, start: Vec, target: Vec,
     if best is None:
         return None
     i = best[1]
-    if math.dist(start, pts[i]) >= ARRIVED:
+    nxt = target if hop[i] < 0 else pts[hop[i]]
+    # the point after a reached one is aimed at only when it is in sight from here, not
+    # only from the point: 1 m from the divider's end point, across the divider's line, the
+    # next point down the far lane lies behind the divider (found by the property test)
+    if math.dist(start, pts[i]) >= ARRIVED or not visible(start, nxt, walls):
         return pts[i]
-    return target if hop[i] < 0 else pts[hop[i]]
+    return nxt
 
 
 def round_body(start: Vec, target: Vec, bodies: Sequence[tuple[Vec, float]]) -> Vec | None:

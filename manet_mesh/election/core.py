@@ -16,6 +16,7 @@ here (the invariants are listed in protocol.py):
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -79,6 +80,7 @@ class NodeCore:
         self.view = View()
         self._done: set[str] = set()  # hop keys handled in epoch `seen`
         self._pending: dict[str, _Pending] = {}  # unacknowledged hops of epoch `seen`
+        self._unreachable: set[str] = set()  # Token hops of epoch `seen` that went unanswered
         self._gossip_due = math.inf  # [s]
         self._report_due = -math.inf  # [s]
         self._nonce = 0
@@ -103,6 +105,7 @@ class NodeCore:
                 del self._pending[key]
                 out.events.append(Note("hop_abandoned", p.msg.epoch, hop=key,
                                        to=None if p.msg.to is None else str(p.msg.to)))
+                self._hop_failed(p.msg, now, out)
                 continue
             p.tries += 1
             p.due = now + self.resend_after()
@@ -186,6 +189,7 @@ class NodeCore:
         self.seen = epoch
         self._done.clear()
         self._pending.clear()
+        self._unreachable.clear()
 
     def _send(self, msg: Reliable, now: float, out: Output) -> None:
         self._pending[key_of(msg)] = _Pending(msg, now + self.resend_after(), now)
@@ -207,8 +211,8 @@ class NodeCore:
                    links: tuple[float, ...], agent: tuple[AgentSeen, ...], margin: float,
                    now: float, out: Output) -> None:
         """I am the tail: hand the token to my closest un-chained member, or report back."""
-        nxt = pick_next(self.params, self.rank, self.name, self.view, members, chain, now,
-                           margin)
+        nxt = pick_next(self.params, self.rank, self.name, self.view, members,
+                        (*chain, *self._unreachable), now, margin)
         if nxt is not None:
             self._send(Token(self.name, nxt[0], epoch, members, (*chain, nxt[0]),
                              (*links, nxt[1]), agent, margin), now, out)
@@ -217,6 +221,30 @@ class NodeCore:
             self._send(Report(self.name, to, epoch, "walk", chain, links, agent, True), now, out)
         else:
             self._walk_done(chain, links, agent, now, out)
+
+    def _hop_failed(self, msg: Reliable, now: float, out: Output) -> None:
+        """A hop went unanswered through every resend: the link to its addressee carries
+        nothing, whatever the table says (a kept link judged at r_max from a pose up to
+        `fresh` old: two-walls in real time with antenna-4 killed, antenna-1's Probe to
+        antenna-3 went unanswered in 2 of 6 runs and the round timed out 5.7 s after the
+        kill).  So the sender acts on it as on a link that does not hold: a Probe reports the
+        kept chain broken here, a Token goes to the next closest member instead.  A lost
+        Report has no other way back; its round times out."""
+        if isinstance(msg, Probe):
+            i = len(msg.links) - 2  # my place on the path: my own hop was the last link
+            if i >= 0 and msg.path[i] != self.name:
+                return
+            route, links = msg.path[:i + 1], msg.links[:-1]
+            failed = Report(self.name, self._pred(route, self.name) or self.params.base,
+                            msg.epoch, "probe", route, links, msg.agent, False)
+            if self.role == "base":
+                self._report_at_base(failed, now, out)
+            else:
+                self._send(failed, now, out)
+        elif isinstance(msg, Token) and msg.to is not None:
+            self._unreachable.add(msg.to)
+            self._walk_step(msg.epoch, msg.members, msg.chain[:-1], msg.links[:-1], msg.agent,
+                            msg.margin, now, out)
 
     def _on_token(self, msg: Token, now: float, out: Output) -> None:
         if self.role == "antenna" and msg.chain and msg.chain[-1] == self.name:
@@ -235,11 +263,26 @@ class NodeCore:
             return
         nxt = path[i + 1]
         d = distance_to(self.params, self.view, nxt, now)
-        if link_holds(self.params, self.name, nxt, d) and d is not None:
+        if d is not None and self.probed_link_holds(nxt, d):
             self._send(Probe(self.name, nxt, msg.epoch, path, (*msg.links, d), agent), now, out)
         else:
             self._send(Report(self.name, to, msg.epoch, "probe", path[:i + 1], msg.links,
                               agent, False), now, out)
+
+    def probed_link_holds(self, nxt: str, d: float | None) -> bool:
+        """Whether my link to `nxt` on a probed path holds, by `link_holds`; a link the
+        chain I follow does not have (the probe's path left out a lost antenna between us)
+        is new, and holds only inside my disk less the walk's `margin`, as a walked one.
+
+        Judged at r_max like a kept link, the bridge over a killed antenna was taken at
+        23.92 m of 24 and drifting apart (two-walls, antenna-4 killed at 30 s): the Probe to
+        it went unanswered 3.5 s until given up, where the margin fails it at once."""
+        if not link_holds(self.params, self.name, nxt, d) or d is None:
+            return False
+        order = self.committed.order if self.committed is not None else ()
+        hops = (self.params.base, *order)
+        kept = (self.name, nxt) in itertools.pairwise(hops)
+        return kept or d <= self.params.r_max[self.name] - self.params.margin
 
     def _on_report(self, msg: Report, now: float, out: Output) -> None:
         if self.role == "base":

@@ -42,7 +42,10 @@ Invariants (checked after every event by manet_mesh.election.simnet.Checker):
   run's first chain, as the supervisor's), within r_max of both ends for a kept one; the
   base rechecks the reported lengths before committing.
 - I6 liveliness and timeouts only start rounds; they never decide what is committed (a
-  stalled peer that looks dead can only cost a round).
+  stalled peer that looks dead can only cost a round), with one exception that can only
+  take links out: a hop unanswered through every resend counts as a link that does not
+  hold (a Probe reports the kept chain broken there, a Token goes to the next closest
+  member), so it can cost the kept chain or one walk step, never add a link to a chain.
 - I7 timers: after any tick, `next_due()` lies in the future, so a caller that ticks when
   it is due (the real-time port, between control steps) never spins.
 """
@@ -58,7 +61,6 @@ from manet_mesh.election.knowledge import (
     choose_agent_link,
     distance_to,
     kept_links_ok,
-    link_holds,
     walk_links_ok,
 )
 from manet_mesh.election.messages import (
@@ -286,7 +288,7 @@ class ElectionNode(NodeCore):
         if not path:
             return False
         d = distance_to(self.params, self.view, path[0], now)
-        if not link_holds(self.params, self.name, path[0], d) or d is None:
+        if not self.probed_link_holds(path[0], d) or d is None:
             return False
         r.path, r.probing = path, True
         self._send(Probe(self.name, path[0], r.epoch, path, (d,), ()), now, out)
