@@ -13,7 +13,7 @@ from __future__ import annotations
 import random
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from manet_mesh.election.core import EPOCH_JUMP
@@ -49,6 +49,7 @@ def honest_stream(rng: random.Random, steps: int, burst: int, restarts: int,
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), burst=st.integers(0, 60),
        restarts=st.integers(0, 3), loss=st.floats(0.0, 0.9), swaps=st.floats(0.0, 0.3))
+@example(seed=8033, burst=42, restarts=2, loss=0.5, swaps=0.25)  # no Pose before a restart
 def test_honest_traffic_is_never_suspicious(seed: int, burst: int, restarts: int,
                                             loss: float, swaps: float) -> None:
     rng = random.Random(seed)

@@ -29,12 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manet_mesh.analysis.check import TOLERANCE
-from manet_mesh.analysis.recovery import FaultTimeline, broken_series, fault_timeline, run_options
+from manet_mesh.analysis.recovery import FaultTimeline, broken_series, fault_timeline
 from manet_mesh.analysis.series import (
     antenna_columns,
     body_distances,
     chain_links,
     named_link_lengths,
+    run_options,
     step_speeds,
     wall_distances,
     walls,

@@ -70,7 +70,6 @@ ended first, or `sent` false), `detect_s_median`/`_max`, `recover_s_median`/`_ma
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import statistics
@@ -81,7 +80,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from manet_mesh.analysis.series import bridge_series, chain_holds_series
+from manet_mesh.analysis.series import bridge_series, chain_holds_series, run_options
 from manet_mesh.runlog.reader import RunData
 
 LEASE_S: Final = 2.0  # Zenoh liveliness lease and the virtual clock's (swarm/coordinator.py)
@@ -153,20 +152,6 @@ class FaultTimeline:
 
 
 # -- run metadata ---------------------------------------------------------------------------
-
-
-def run_options(run: RunData) -> dict[str, Any]:
-    """The run's options from `run.json` beside its log (launch and `sim --clock virtual`);
-    `{"mode": "sim"}` for the one-process reference simulation, `{}` when unknown."""
-    if run.path is not None:
-        meta = run.path.parent / "run.json"
-        try:
-            data = json.loads(meta.read_text())
-        except (OSError, ValueError):
-            data = None
-        if isinstance(data, dict) and isinstance(data.get("options"), dict):
-            return dict(data["options"])
-    return {"mode": "sim"} if run.metadata.get("mode") == "sim" else {}
 
 
 def grace_s(run: RunData, options: dict[str, Any] | None = None) -> float:

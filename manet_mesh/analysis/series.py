@@ -8,13 +8,14 @@ samples and chains with an empty `order` (a base that committed no antenna).
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from manet_mesh.geometry import as_segment_array, point_segment_distances
-from manet_mesh.network.radio import radio_graph
+from manet_mesh.network.radio import line_cut, radio_graph
 from manet_mesh.runlog.reader import RunData
 
 FloatArray = NDArray[np.float64]
@@ -27,6 +28,29 @@ def walls(run: RunData) -> FloatArray:
     """(M, 4) wall segments [m]."""
     segs = [(*o["segment"][0], *o["segment"][1]) for o in run.scenario["obstacles"]]
     return as_segment_array(segs)
+
+
+def run_options(run: RunData) -> dict[str, Any]:
+    """The run's options from `run.json` beside its log (launch and `sim --clock virtual`);
+    `{"mode": "sim"}` for the one-process reference simulation, `{}` when unknown."""
+    if run.path is not None:
+        meta = run.path.parent / "run.json"
+        try:
+            data = json.loads(meta.read_text())
+        except (OSError, ValueError):
+            data = None
+        if isinstance(data, dict) and isinstance(data.get("options"), dict):
+            return dict(data["options"])
+    return {"mode": "sim"} if run.metadata.get("mode") == "sim" else {}
+
+
+def los_walls(run: RunData) -> tuple[FloatArray | None, float]:
+    """(walls, los_factor) of a run whose radio was attenuated by walls (`--los`), else
+    (None, 1.0): the centralized `sim` has no radio model, and walls cut nothing there."""
+    opts = run_options(run)
+    if not opts.get("los"):
+        return None, 1.0
+    return walls(run), float(opts.get("los_factor", 0.5))
 
 
 def antenna_columns(run: RunData) -> NDArray[np.intp]:
@@ -74,9 +98,10 @@ def reach_series(run: RunData, columns: NDArray[np.intp] | None = None) -> NDArr
     r_max = run.node_param("r_max")[cols]
     pos = run.pos[:, cols, :]
     s, n = pos.shape[0], pos.shape[1]
+    segs, factor = los_walls(run)
     reach = np.zeros((s, n, n), dtype=bool)
-    for k in range(s):
-        reach[k] = radio_graph(pos[k], r_max)  # absent (NaN) nodes get no edges
+    for k in range(s):  # absent (NaN) nodes get no edges
+        reach[k] = radio_graph(pos[k], r_max, segs, factor)
     reach |= np.eye(n, dtype=bool)[None]
     hops = 1
     while hops < n - 1:  # after m squarings every walk of up to 2**m hops is covered
@@ -186,6 +211,7 @@ def chain_holds_series(run: RunData) -> NDArray[np.bool_]:
     s = run.pos.shape[0]
     out = np.zeros(s, dtype=bool)
     r_max = run.node_param("r_max") if s else np.zeros(0)
+    segs, factor = los_walls(run)
     for chain, rows in chain_rows(run):
         link = chain.get("agent_link")
         order = [str(o) for o in chain.get("order") or []]
@@ -201,5 +227,11 @@ def chain_holds_series(run: RunData) -> NDArray[np.bool_]:
                 break
             reach = min(r_max[run.index(a)], r_max[run.index(b)])
             ok &= np.isfinite(d) & (d <= reach)
+            if segs is not None:  # a wall between the ends cuts the range (`--los`)
+                ia, ib = run.index(a), run.index(b)
+                near = ok & (d > reach * factor)
+                for k in np.nonzero(near)[0]:
+                    row = rows[k]
+                    ok[k] = not line_cut(run.pos[row, ia], run.pos[row, ib], segs)
         out[rows] = ok
     return out

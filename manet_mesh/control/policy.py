@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
-from manet_mesh.control.visibility import corner_graph, first_waypoint, round_body
+from manet_mesh.control.visibility import corner_graph, first_waypoint, round_body, visible
 from manet_mesh.geometry import Segment, closest_point_on_segment
 
 PriorityMode = Literal["anchored", "paper"]
@@ -51,6 +51,9 @@ class Tuning:
     give_way: float = 1.5  # keep this many d_min from bodies ahead on the chain (<= 1: off) [1]
     agent_yield: float = 0.5  # the agent keeps only this fraction of d_min from antennas [1]
     predict_horizon: float = 0.5  # dead-reckon a neighbour's pose by at most this age [s]
+    # The run's radio, not a choice: with `--los` a wall between two nodes cuts their range
+    # to this x r_max, and their comfort bound to this x d_max with it (1: no attenuation)
+    los_factor: float = 1.0
 
     @classmethod
     def literal(cls) -> Tuning:
@@ -329,6 +332,23 @@ def rejoin_tasks(
     return [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]
 
 
+def link_bound(p: Vec, q: Vec | None, d_max: float, walls: Sequence[Segment],
+               tuning: Tuning) -> float:
+    """A link's comfort bound [m]: `d_max`, or `los_factor` d_max when a wall touches the
+    line to the neighbour at `q` in a run whose walls attenuate the radio.
+
+    The comfort zone sits below the radio range (d_max < r_max) so that a link has slack
+    for motion and latency; a wall cuts the range to los_factor r_max (network/link.py), and
+    with the paper's figures (d_max 16 m, r_max 24 m, los_factor 0.5) a link held at d_max
+    through a wall carries nothing.  Scaling the bound with the range keeps the slack, and
+    the detour (section 12 of docs/control-decisions.md) takes the node round the corner,
+    where the full bound applies again.
+    """
+    if tuning.los_factor >= 1.0 or q is None or not walls or visible(p, q, walls):
+        return d_max
+    return tuning.los_factor * d_max
+
+
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
     """Comfort zone upper bound toward one neighbour (eqs. 15-16; d_min is in avoidance)."""
     return DistanceTask(name, h.pos, 0.0, hi, gain, (1.0, 0.0) if me > other else (-1.0, 0.0),
@@ -347,7 +367,10 @@ def antenna_levels(
                             limits=limits)
 
     def lim(other: int, margin: float) -> float:
-        return min(own.d_max, limits[other].d_max) - margin
+        hi = min(own.d_max, limits[other].d_max)
+        if tuning.los_factor < 1.0:
+            hi = link_bound(p, known[other].pos if other in known else None, hi, walls, tuning)
+        return hi - margin
 
     hook = order.index(agent_link) if agent_link in order else len(order) - 1
     if me not in order:  # not chained: go where the next walk reaches it
@@ -427,7 +450,8 @@ def robot_levels(
     if attached is None:  # the chain links no antenna to it: a robot waits for one (the
         return levels      # elected chain was empty), it does not drive off out of reach
     if attached in known:
-        hi = min(own.d_max, limits[attached].d_max) - tuning.anchor_margin
+        hi = link_bound(p, known[attached].pos, min(own.d_max, limits[attached].d_max), walls,
+                        tuning) - tuning.anchor_margin
         levels.append([link_task("keep-attached", me, attached, known[attached], hi, gain)])
     if goal is not None:  # stepping aside from a body in the way is part of the goal task
         levels.append(round_body_tasks(p, goal, avoid, gain, tuning)

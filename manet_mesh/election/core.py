@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from manet_mesh.election.knowledge import (
     View,
     agent_seen,
+    attenuation,
     distance_to,
     link_holds,
     pick_next,
@@ -277,12 +278,13 @@ class NodeCore:
         Judged at r_max like a kept link, the bridge over a killed antenna was taken at
         23.92 m of 24 and drifting apart (two-walls, antenna-4 killed at 30 s): the Probe to
         it went unanswered 3.5 s until given up, where the margin fails it at once."""
-        if not link_holds(self.params, self.name, nxt, d) or d is None:
+        factor = attenuation(self.params, self.view, nxt)
+        if not link_holds(self.params, self.name, nxt, d, factor) or d is None:
             return False
         order = self.committed.order if self.committed is not None else ()
         hops = (self.params.base, *order)
         kept = (self.name, nxt) in itertools.pairwise(hops)
-        return kept or d <= self.params.r_max[self.name] - self.params.margin
+        return kept or d <= self.params.r_max[self.name] * factor - self.params.margin
 
     def _on_report(self, msg: Report, now: float, out: Output) -> None:
         if self.role == "base":
@@ -328,7 +330,8 @@ class NodeCore:
         if pred is None or c is None or now < self._report_due:
             return
         d = distance_to(self.params, self.view, pred, now)
-        limit = min(self.params.r_max[self.name], self.params.r_max[pred])
+        limit = min(self.params.r_max[self.name], self.params.r_max[pred]) * attenuation(
+            self.params, self.view, pred)
         if d is not None and d <= limit - self.params.stretch_margin:
             return
         self._nonce += 1

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from manet_mesh.election.messages import AgentSeen, ElectionParams, Heard, Vec
+from manet_mesh.geometry import segments_cross
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,17 +38,26 @@ def distance_to(params: ElectionParams, view: View, other: str, now: float) -> f
     return math.hypot(h.pos[0] - view.pos[0], h.pos[1] - view.pos[1])
 
 
+def attenuation(params: ElectionParams, view: View, other: str) -> float:
+    """The factor on r_max of my link to `other`: `los_factor` when a wall touches the line
+    to where I last heard it (a run with `--los`), else 1."""
+    h = view.table.get(other)
+    if params.los_factor >= 1.0 or not params.walls or h is None or view.pos is None:
+        return 1.0
+    line = (view.pos[0], view.pos[1], h.pos[0], h.pos[1])
+    return params.los_factor if any(segments_cross(line, w) for w in params.walls) else 1.0
+
+
 def pick_next(params: ElectionParams, rank: Mapping[str, int], me: str, view: View,
               members: tuple[str, ...], chain: tuple[str, ...],
               now: float, margin: float) -> tuple[str, float] | None:
     """Step 2: the closest un-chained member inside my disk (r_max - margin), or None."""
-    reach = params.r_max[me] - margin
     best: tuple[float, int, str] | None = None
     for m in members:
         if m == me or m in chain:
             continue
         d = distance_to(params, view, m, now)
-        if d is None or d > reach:
+        if d is None or d > params.r_max[me] * attenuation(params, view, m) - margin:
             continue
         cand = (d, rank.get(m, len(rank)), m)
         if best is None or cand < best:
@@ -55,9 +65,11 @@ def pick_next(params: ElectionParams, rank: Mapping[str, int], me: str, view: Vi
     return None if best is None else (best[2], best[0])
 
 
-def link_holds(params: ElectionParams, a: str, b: str, d: float | None) -> bool:
-    """A kept chain's link a-b holds when heard and within both ranges (chain_is_connected)."""
-    return d is not None and d <= min(params.r_max[a], params.r_max[b])
+def link_holds(params: ElectionParams, a: str, b: str, d: float | None,
+               factor: float = 1.0) -> bool:
+    """A kept chain's link a-b holds when heard and within both ranges (chain_is_connected),
+    times `factor` (`attenuation`, when a wall is in the way)."""
+    return d is not None and d <= min(params.r_max[a], params.r_max[b]) * factor
 
 
 def agent_seen(params: ElectionParams, me: str, view: View, now: float) -> AgentSeen | None:

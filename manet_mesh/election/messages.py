@@ -249,6 +249,10 @@ class ElectionParams:
     # Lengthen `resend` and `round_timeout` to the hop round trips measured from Acks
     # (election/rtt.py): real time, where the host adds delay the link model does not know.
     measured_timers: bool = False
+    # The radio with `--los`: a wall touching the line between two nodes cuts their range to
+    # los_factor x r_max; every range judged here (walk, probe, link watch) applies it.
+    walls: tuple[tuple[float, float, float, float], ...] = ()  # [m]
+    los_factor: float = 1.0
 
     def rank(self, name: str) -> int:
         return self.antennas.index(name) if name in self.antennas else len(self.antennas)

@@ -58,6 +58,7 @@ from typing import Literal
 
 from manet_mesh.election.core import NodeCore
 from manet_mesh.election.knowledge import (
+    attenuation,
     choose_agent_link,
     distance_to,
     kept_links_ok,
@@ -172,7 +173,8 @@ class ElectionNode(NodeCore):
         c = self.committed
         if c is not None and c.order:
             d = distance_to(self.params, self.view, c.order[0], now)
-            limit = min(self.params.r_max[self.name], self.params.r_max[c.order[0]])
+            limit = min(self.params.r_max[self.name], self.params.r_max[c.order[0]]) * (
+                attenuation(self.params, self.view, c.order[0]))
             if d is None or d > limit:
                 self._trigger(f"broken link {self.name}-{c.order[0]}", now)
             elif d > limit - self.params.stretch_margin:

@@ -13,12 +13,21 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from manet_mesh.geometry import segments_cross
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
-def radio_graph(positions: FloatArray, r_max: FloatArray) -> BoolArray:
-    """G as a boolean (N, N) matrix: G[i, j] when ||p_j - p_i|| <= r_max[i], G[i, i] False."""
+def radio_graph(positions: FloatArray, r_max: FloatArray, walls: FloatArray | None = None,
+                los_factor: float = 1.0) -> BoolArray:
+    """G as a boolean (N, N) matrix: G[i, j] when ||p_j - p_i|| <= r_max[i], G[i, i] False.
+
+    With `walls` ((M, 4) segments [m]) and `los_factor` < 1, the radio of a run with `--los`:
+    an edge longer than los_factor r_max[i] exists only if no wall touches the line between
+    the two nodes, the rule network/link.py's LinkModel delivers by (a test holds them
+    equal), so that the bridge a run is judged by is the radio its nodes had.
+    """
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     r = np.asarray(r_max, dtype=np.float64).reshape(-1)
     if r.shape[0] != p.shape[0]:
@@ -26,7 +35,30 @@ def radio_graph(positions: FloatArray, r_max: FloatArray) -> BoolArray:
     dist = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
     g = dist <= r[:, None]
     np.fill_diagonal(g, False)
+    if walls is not None and len(walls) and los_factor < 1.0:
+        band = g & (dist > r[:, None] * los_factor)
+        cut: dict[tuple[int, int], bool] = {}
+        for i, j in zip(*np.nonzero(band), strict=True):
+            key = (min(i, j), max(i, j))  # the line is the same both ways
+            if key not in cut:
+                cut[key] = line_cut(p[i], p[j], walls)
+            if cut[key]:
+                g[i, j] = False
     return np.asarray(g)
+
+
+def line_cut(a: FloatArray, b: FloatArray, walls: FloatArray) -> bool:
+    """Some wall touches the line a-b (geometry.segments_cross, bounding boxes first)."""
+    ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+    lo_x, hi_x, lo_y, hi_y = min(ax, bx), max(ax, bx), min(ay, by), max(ay, by)
+    for w in walls:
+        wx0, wy0, wx1, wy1 = (float(v) for v in w)
+        if max(wx0, wx1) < lo_x or min(wx0, wx1) > hi_x or max(wy0, wy1) < lo_y \
+                or min(wy0, wy1) > hi_y:
+            continue
+        if segments_cross((ax, ay, bx, by), (wx0, wy0, wx1, wy1)):
+            return True
+    return False
 
 
 def communication_matrix(g: BoolArray, hops: int | None = None) -> NDArray[np.int64]:

@@ -119,7 +119,9 @@ def election_params(names: Sequence[str], scenario: Scenario, options: RunOption
                           + (0.0 if lockstep else (3 * n + 1) * pump)),
         gossip_period=1.0,
         # only real time has delays the link model does not know (the host's)
-        measured_timers=options.clock == "realtime")
+        measured_timers=options.clock == "realtime",
+        walls=tuple(sc.obstacles) if lk.los else (),
+        los_factor=lk.los_factor if lk.los else 1.0)
 
 
 class ElectionPort:

@@ -120,7 +120,9 @@ class NodeProcess:
         self.index = self.names.index(cfg.name)
         start = initial_positions(sc)
         here = cfg.start_pos or (float(start[self.index, 0]), float(start[self.index, 1]))
-        self.node = Node(self.index, sc, here, Tuning())
+        # the controller knows the radio it runs over: walls cut ranges with --los
+        self.node = Node(self.index, sc, here,
+                         Tuning(los_factor=self.opts.los_factor if self.opts.los else 1.0))
         transport.move(here)  # neighbour-only traffic: listen around here before anything
         self.is_base = self.index == 0
         self.faults = cfg.faults

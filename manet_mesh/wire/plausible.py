@@ -86,8 +86,10 @@ class PlausibilityGuard:
             return (f"seq {seq} is {since_start} messages into a start, more than {src} "
                     f"can have sent by t_send {t_send:.2f} s ({most:.0f})")
         tr = self._tracks.get(src)
-        if tr is None or (incarnation is not None and incarnation != tr.incarnation
-                          and tr.incarnation is not None):
+        # a track begun by election traffic has no incarnation yet: a Pose of a later start
+        # is then the restart's, although no Pose of the earlier one was heard (all lost)
+        if tr is None or (incarnation is not None and incarnation != tr.incarnation and (
+                tr.incarnation is not None or seq >> START_SEQ_BITS > tr.seq >> START_SEQ_BITS)):
             self._tracks[src] = _Track(seq, t_send, pos, t_send, incarnation)
             return None
         if seq <= tr.seq:
