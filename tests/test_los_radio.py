@@ -91,6 +91,8 @@ def test_a_comfort_bound_through_a_wall_shrinks_with_the_radio() -> None:
     los = Tuning(los_factor=0.5)
     assert link_bound((-4.0, 0.0), (4.0, 0.0), 16.0, WALL, los) == 8.0  # the wall between
     assert link_bound((-4.0, 12.0), (4.0, 12.0), 16.0, WALL, los) == 16.0  # past its end
+    # 0.5 m past the end, inside los_guard: one step of either end can put the wall between
+    assert link_bound((-4.0, 10.5), (4.0, 10.5), 16.0, WALL, los) == 8.0
     assert link_bound((-4.0, 0.0), (4.0, 0.0), 16.0, WALL, Tuning()) == 16.0  # no --los
     assert link_bound((-4.0, 0.0), None, 16.0, WALL, los) == 16.0  # nothing heard
 

@@ -54,6 +54,9 @@ class Tuning:
     # The run's radio, not a choice: with `--los` a wall between two nodes cuts their range
     # to this x r_max, and their comfort bound to this x d_max with it (1: no attenuation)
     los_factor: float = 1.0
+    # ... and a line passing a wall closer than this counts as cut: a step moves each end up
+    # to v_max T (0.45 m), and a link in plain sight that a corner then cuts is broken at once
+    los_guard: float = 1.0  # [m]
 
     @classmethod
     def literal(cls) -> Tuning:
@@ -337,16 +340,33 @@ def link_bound(p: Vec, q: Vec | None, d_max: float, walls: Sequence[Segment],
     """A link's comfort bound [m]: `d_max`, or `los_factor` d_max when a wall touches the
     line to the neighbour at `q` in a run whose walls attenuate the radio.
 
-    The comfort zone sits below the radio range (d_max < r_max) so that a link has slack
-    for motion and latency; a wall cuts the range to los_factor r_max (network/link.py), and
-    with the paper's figures (d_max 16 m, r_max 24 m, los_factor 0.5) a link held at d_max
-    through a wall carries nothing.  Scaling the bound with the range keeps the slack, and
-    the detour (section 12 of docs/control-decisions.md) takes the node round the corner,
-    where the full bound applies again.
+    The comfort zone sits below the radio range (d_max < r_max) so that a link has slack for
+    motion and latency; a wall cuts the range to los_factor r_max (network/link.py), and with
+    the paper's figures (d_max 16 m, r_max 24 m, los_factor 0.5) a link held at d_max through
+    a wall carries nothing.  Scaling the bound with the range keeps the slack, and the detour
+    (section 12 of docs/control-decisions.md) takes the node round the corner, where the full
+    bound applies again.  "Touches" includes passing within `los_guard` of a wall: a link
+    12.4 m long in plain sight was cut by a corner within one step (zigzag seed 701 with
+    `--los`, the robot's link, the bridge down for 2 samples).
     """
-    if tuning.los_factor >= 1.0 or q is None or not walls or visible(p, q, walls):
+    if tuning.los_factor >= 1.0 or q is None or not walls or not _near_wall(
+            p, q, walls, tuning.los_guard):
         return d_max
     return tuning.los_factor * d_max
+
+
+def _near_wall(p: Vec, q: Vec, walls: Sequence[Segment], guard: float) -> bool:
+    """A wall touches the line p-q or passes within `guard` [m] of it."""
+    if not visible(p, q, walls):
+        return True
+    line = (p[0], p[1], q[0], q[1])
+    for w in walls:
+        if (closest_point_on_segment(w[0], w[1], line)[2] < guard
+                or closest_point_on_segment(w[2], w[3], line)[2] < guard
+                or closest_point_on_segment(p[0], p[1], w)[2] < guard
+                or closest_point_on_segment(q[0], q[1], w)[2] < guard):
+            return True
+    return False
 
 
 def link_task(name: str, me: int, other: int, h: Heard, hi: float, gain: float) -> DistanceTask:
