@@ -313,7 +313,7 @@ def rejoin_tasks(
     to it is chained only if the walk happens to pass it.  Next to the base, with the walk
     going off to another antenna first, it never is: two-walls in real time with antenna-4
     killed and antenna-2 paused, antennas 2 and 7 sat within range of the base, left out
-    by every round for the last 23 s, while the robot went on with five antennas.  The tail
+    by every round for the last 23 s, while the robot went on with four antennas.  The tail
     (the chain's last node) always hands the token on to an antenna in its range, so that is
     where a left-out antenna goes: to the chained node farthest along the chain that it
     hears fresh, within `advance_to` d_min of it so that the next one comes into radio

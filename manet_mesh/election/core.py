@@ -227,10 +227,11 @@ class NodeCore:
         """A hop went unanswered through every resend: the link to its addressee carries
         nothing, whatever the table says (a kept link judged at r_max from a pose up to
         `fresh` old: two-walls in real time with antenna-4 killed, antenna-1's Probe to
-        antenna-3 went unanswered in 2 of 6 runs and the round timed out 5.7 s after the
-        kill).  So the sender acts on it as on a link that does not hold: a Probe reports the
-        kept chain broken here, a Token goes to the next closest member instead.  A lost
-        Report has no other way back; its round times out."""
+        antenna-3 went unanswered in 2 of 6 runs, the round timed out, and the chain without
+        the dead antenna came 5.7-6.4 s after the kill).  So the sender acts on it as on a
+        link that does not hold: a Probe reports the kept chain broken here, a Token goes to
+        the next closest member instead.  A lost Report has no other way back; its round
+        times out."""
         if isinstance(msg, Probe):
             i = len(msg.links) - 2  # my place on the path: my own hop was the last link
             if i >= 0 and msg.path[i] != self.name:
@@ -277,7 +278,7 @@ class NodeCore:
 
         Judged at r_max like a kept link, the bridge over a killed antenna was taken at
         23.92 m of 24 and drifting apart (two-walls, antenna-4 killed at 30 s): the Probe to
-        it went unanswered 3.5 s until given up, where the margin fails it at once."""
+        it went unanswered until given up 3.7 s after the kill; the margin fails it at once."""
         factor = attenuation(self.params, self.view, nxt)
         if not link_holds(self.params, self.name, nxt, d, factor) or d is None:
             return False
