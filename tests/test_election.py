@@ -256,14 +256,15 @@ class Stalled(ElectionNode):
         return Output() if now < 1.0 else super().on_message(msg, now)
 
 
-def test_a_lost_token_times_out_and_the_round_is_retried_with_a_higher_epoch() -> None:
-    def make(name: str, role: Role, p: ElectionParams, epoch: int) -> ElectionNode:
-        cls = Stalled if name == "antenna-2" else ElectionNode
-        return cls(name, role, params=p, persisted_epoch=epoch)
+def stalled_antenna_2(name: str, role: Role, p: ElectionParams, epoch: int) -> ElectionNode:
+    cls = Stalled if name == "antenna-2" else ElectionNode
+    return cls(name, role, params=p, persisted_epoch=epoch)
 
+
+def test_a_lost_token_times_out_and_the_round_is_retried_with_a_higher_epoch() -> None:
     # resends outlast the timeout: the hop is not given up before the round is
     net = SimNet(params(3, round_timeout=0.6, max_resends=20), line(3), seed=0, tick=0.05,
-                 faults=Faults(delay=0.005), factory=make)
+                 faults=Faults(delay=0.005), factory=stalled_antenna_2)
     net.run(3.0)
     aborted = [(t, d) for t, n, k, d in net.log if k == "round_aborted"]
     assert aborted and "timeout" in aborted[0][1] and aborted[0][0] == pytest.approx(0.6)
@@ -273,12 +274,8 @@ def test_a_lost_token_times_out_and_the_round_is_retried_with_a_higher_epoch() -
 
 
 def test_a_token_given_up_ends_the_walk_before_the_round_times_out() -> None:
-    def make(name: str, role: Role, p: ElectionParams, epoch: int) -> ElectionNode:
-        cls = Stalled if name == "antenna-2" else ElectionNode
-        return cls(name, role, params=p, persisted_epoch=epoch)
-
     net = SimNet(params(3, round_timeout=2.0, max_resends=2), line(3), seed=0, tick=0.05,
-                 faults=Faults(delay=0.005), factory=make)
+                 faults=Faults(delay=0.005), factory=stalled_antenna_2)
     net.run(3.0)
     assert not [d for _, _, k, d in net.log if k == "round_aborted"]
     given_up = [(t, n) for t, n, k, d in net.log if k == "hop_abandoned"]
@@ -292,7 +289,8 @@ def test_a_token_given_up_ends_the_walk_before_the_round_times_out() -> None:
 def _unanswered(node: ElectionNode, msg: Message, now: float, pos: dict[str, Vec]
                 ) -> list[Message]:
     """What `node` sends after `msg` while nobody acknowledges anything, until it stops."""
-    sent = [m for m in node.on_message(msg, now).messages if not isinstance(m, Ack)]
+    sent: list[Message] = [m for m in node.on_message(msg, now).messages
+                           if not isinstance(m, Ack)]
     t = now
     for _ in range(40):
         t += 0.05
