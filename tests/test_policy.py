@@ -103,3 +103,43 @@ def test_a_robot_no_antenna_is_linked_to_holds_and_says_why() -> None:
     assert "no antenna is linked" in events[0].detail
     out = agent.control((WAIT_STEPS + 1) * sc.T, ChainView(6, (antenna,), antenna))
     assert math.hypot(*out.vel) > 0.1 and "goal" in out.active
+
+
+def _head_on(share: float, steps: int = 80) -> tuple[list[float], float]:
+    """Two antennas in a corridor too narrow to pass, each driven to a goal behind the other,
+    each keeping d_min = 6 m from the other with the other's last velocity fed forward.
+    Returns the step-to-step change of antenna 1's velocity over the last 6 steps [m/s]
+    and their final distance [m]."""
+    from manet_mesh.control.srtp import solve
+    from manet_mesh.control.tasks import PositionTask
+
+    walls = ((-50.0, 2.0, 50.0, 2.0), (-50.0, -2.0, 50.0, -2.0))
+    tuning = Tuning(mutual_share=share)
+    p = {1: (0.0, 0.3), 2: (5.0, -0.2)}
+    goal = {1: (12.0, 0.0), 2: (-7.0, 0.0)}
+    v = {1: (0.0, 0.0), 2: (0.0, 0.0)}
+    history = []
+    for _ in range(steps):
+        new = {}
+        for me, other in ((1, 2), (2, 1)):
+            known = {other: Heard(p[other], v[other], 0.0)}
+            avoid = avoidance_tasks(me, p[me], 0.0, known, walls, 6.0, 1.0, 0.5, tuning,
+                                    mutual=lambda j: True)
+            new[me] = solve([avoid, [PositionTask("goal", goal[me], 0.5)]], p[me], 1.5).v
+        p = {i: (p[i][0] + 0.3 * new[i][0], p[i][1] + 0.3 * new[i][1]) for i in p}
+        v = new
+        history.append(new[1])
+    return [math.dist(history[k], history[k - 1]) for k in range(steps - 6, steps)], \
+        math.dist(p[1], p[2])
+
+
+def test_two_antennas_keeping_d_min_from_each_other_settle_instead_of_oscillating() -> None:
+    """room-door seed 904: a chain member and a spare in the door, each feeding the other's
+    last velocity forward in full, flipped between two velocities every step for 164 s
+    (relative rate x_k = 2c - x_(k-1): a period-2 cycle that never damps) and sat closer
+    than d_min.  Sharing the feed-forward (x_k = 2c - x_(k-1) / 2) settles at the bound."""
+    jumps, distance = _head_on(Tuning().mutual_share)
+    assert max(jumps) < 1e-3
+    assert distance == pytest.approx(6.0, abs=1e-3)
+    jumps, distance = _head_on(1.0)  # the full feed-forward: the cycle, inside d_min
+    assert min(jumps) > 1.0 and distance < 5.9

@@ -142,6 +142,12 @@ def test_right_of_way_runs_from_the_agent_down_the_chain_then_spares_then_the_re
     order, agent = (4, 2, 7, 5), 9  # agent's antenna 7 (hook 2): 5 is a spare
     ranks = [chain_rank(j, order, 2, agent) for j in (agent, 7, 2, 4, 5, 3)]
     assert ranks == sorted(ranks, reverse=True) and len(set(ranks)) == len(ranks)
+    # spares in chain order: each advances toward the one before it, and gives way to it
+    # (room-door seed 704: the other way round, the last spare pushed the ones before it
+    # into the door the agent's chain needed, and the door jammed for 162 s)
+    order = (4, 2, 7, 5, 6, 1)
+    ranks = [chain_rank(j, order, 2, agent) for j in (agent, 7, 2, 4, 5, 6, 1, 3)]
+    assert ranks == sorted(ranks, reverse=True) and len(set(ranks)) == len(ranks)
 
 
 def test_an_antenna_gives_way_to_the_agents_antenna_in_a_door() -> None:
@@ -159,6 +165,30 @@ def test_an_antenna_gives_way_to_the_agents_antenna_in_a_door() -> None:
     known = {**others, 6: Heard(spare, (0.0, 0.0), 0.0)}
     lv = antenna_levels(1, hook, 0.0, known, order, 1, agent, lim, (), 0.5, Tuning())
     assert not any(t.name.startswith("give-way") for level in lv for t in level)
+
+
+def test_a_spare_behind_a_taut_member_passes_it_in_a_lane() -> None:
+    """u-turn seed 709: spares below chain member 8 in the usable 8 m of a corridor kept
+    1.5 d_min from it and could not pass (375 s).  Behind a member held by its base-side
+    link (away from the node it is pulled to) a spare keeps only d_min from it and moves up;
+    ahead of it, it gives way."""
+    lim = {i: Limits(16.0, 6.0, 24.0, 1.5) for i in range(11)}
+    order, agent = (1, 6, 8, 4, 2), 10  # hook 4 (index 3): 2 is a spare
+    walls = ((-20.0, -20.0, -20.0, 90.0), (0.0, 20.0, 0.0, 70.0))
+    known = {8: Heard((-6.7, 45.9), (0.0, 0.0), 0.0), 4: Heard((-8.2, 61.3), (0.0, 0.0), 0.0),
+             6: Heard((-6.0, 30.4), (0.0, 0.0), 0.0)}
+    behind = (-14.0, 40.7)
+    lv = antenna_levels(2, behind, 0.0, known, order, 4, agent, lim, walls, 0.5, Tuning())
+    assert not any(t.name == "give-way-8" for level in lv for t in level)
+    assert solve(lv, behind, 1.5).v[1] > 0.5  # up the lane, toward antenna-4
+    ahead = (-13.0, 52.0)
+    lv = antenna_levels(2, ahead, 0.0, known, order, 4, agent, lim, walls, 0.5, Tuning())
+    assert any(t.name == "give-way-8" for level in lv for t in level)
+    # room-door seed 904: with slack behind it (12 m to antenna-6), the member could move
+    # on but for what holds it, which may be this spare: it is given way as before
+    slack = {**known, 6: Heard((-6.5, 33.9), (0.0, 0.0), 0.0)}
+    lv = antenna_levels(2, behind, 0.0, slack, order, 4, agent, lim, walls, 0.5, Tuning())
+    assert any(t.name == "give-way-8" for level in lv for t in level)
 
 
 def test_a_corner_wall_is_implied_by_its_nearer_neighbour_even_at_a_rounded_end() -> None:

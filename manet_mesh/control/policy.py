@@ -32,6 +32,7 @@ from manet_mesh.geometry import Segment, closest_point_on_segment
 
 PriorityMode = Literal["anchored", "paper"]
 DETOUR_MARGIN = 1.0  # detour points lie this much beyond a corner's clearance [m]
+ANCHORED_TOL = 0.5  # a link this close to its hard limit holds its outer end back [m]
 
 
 @dataclass(frozen=True)
@@ -57,13 +58,17 @@ class Tuning:
     # ... and a line passing a wall closer than this counts as cut: a step moves each end up
     # to v_max T (0.45 m), and a link in plain sight that a corner then cuts is broken at once
     los_guard: float = 1.0  # [m]
+    # Two antennas keep d_min (and the spread) from each other, both of them: each takes
+    # this share of the other's heard velocity as the bound's feed-forward (1: all of it,
+    # which makes the pair a period-2 oscillator, docs/control-decisions.md section 15)
+    mutual_share: float = 0.5  # [1]
 
     @classmethod
     def literal(cls) -> Tuning:
         """The paper taken literally: its priorities, thresholds at d_max, nothing added."""
         return cls(follow_margin=0.0, anchor_margin=0.0, priorities="paper",
                    spares_advance=False, detour=False, spread=1.0, give_way=0.0,
-                   chain_margin=False, predict_horizon=0.0)
+                   chain_margin=False, predict_horizon=0.0, mutual_share=1.0)
 
 
 def predicted(known: Mapping[int, Heard], now: float, horizon: float) -> Mapping[int, Heard]:
@@ -172,6 +177,7 @@ def avoidance_tasks(
     me: int, p: Vec, now: float, known: Mapping[int, Heard], walls: Sequence[Segment],
     body_clearance: float, wall_clearance: float, gain: float, tuning: Tuning,
     free_clearance: float | None = None, limits: Mapping[int, Limits] | None = None,
+    mutual: Callable[[int], bool] | None = None,
 ) -> list[Task]:
     """Priority 1: every wall (eq. 17, closest point) and every other body heard lately.
 
@@ -185,9 +191,12 @@ def avoidance_tasks(
     or crashed node), when `limits` tells its range and speed: then it is avoided where it
     was last heard, as a body that stopped (`known` comes dead-reckoned by `predicted` with
     `tuning.predict_horizon`; that is undone for it).  `free_clearance`, when given, applies
-    to bodies that did not report themselves held.
+    to bodies that did not report themselves held.  `mutual(j)` says that body j keeps the
+    same clearance from this one: its velocity is then fed forward by `tuning.mutual_share`
+    only (`shared_rate`).
     """
     tasks: list[Task] = list(wall_tasks(p, walls, wall_clearance, gain, tuning))
+    share = tuning.mutual_share
     px, py = p
     horizon = tuning.avoid_horizon
     stale_after = tuning.stale_after
@@ -205,16 +214,21 @@ def avoidance_tasks(
         qx, qy = h.pos
         if math.hypot(px - qx, py - qy) < (body_reach if silent or h.held else free_reach):
             lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
+            vel = h.vel if mutual is None or share == 1.0 or not mutual(j) else (
+                share * h.vel[0], share * h.vel[1])
             tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
-                                      (1.0, 0.0) if me > j else (-1.0, 0.0), h.vel))
+                                      (1.0, 0.0) if me > j else (-1.0, 0.0), vel))
     return tasks
 
 
 def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min: float,
-                 gain: float, tuning: Tuning) -> list[Task]:
-    """Lowest priority: idle antennas make room, so nobody stays boxed in by an idle body."""
+                 gain: float, tuning: Tuning, mutual: Callable[[int], bool] | None = None,
+                 ) -> list[Task]:
+    """Lowest priority: idle antennas make room, so nobody stays boxed in by an idle body.
+    Every antenna spreads from every other: `mutual` as in `avoidance_tasks`."""
     if tuning.spread <= 1.0:
         return []
+    share = tuning.mutual_share
     lo = tuning.spread * d_min
     reach = lo + tuning.avoid_horizon  # [m]
     stale_after = tuning.stale_after
@@ -222,9 +236,11 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     for j in sorted(known):
         h = known[j]
         if now - h.t <= stale_after and math.dist(p, h.pos) < reach:
+            vel = h.vel if mutual is None or share == 1.0 or not mutual(j) else (
+                share * h.vel[0], share * h.vel[1])
             tasks.append(DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
                                       (1.0, 0.0) if me > j else (-1.0, 0.0),  # _away_from
-                                      h.vel))
+                                      vel))
     return tasks
 
 
@@ -268,20 +284,23 @@ def round_body_tasks(p: Vec, target: Vec, avoid: Sequence[Task], gain: float,
 
 def chain_rank(node: int, order: Sequence[int], hook: int, agent: int) -> int:
     """Right of way between bodies: higher goes first.  The agent, then the chain from the
-    agent's antenna back to the base, then the spares beyond the agent's antenna, then the
-    antennas no chain holds; the base has none (it cannot give way, and is kept by all)."""
+    agent's antenna back to the base, then the spares beyond the agent's antenna in chain
+    order (each advances toward the one before it, so it follows that one instead of
+    pushing it on), then the antennas no chain holds; the base has none (it cannot give way,
+    and is kept by all)."""
     n = len(order)
     if node == agent:
         return 2 * n + 1
     if node in order:
         pos = order.index(node)
-        return n + pos if pos <= hook else pos - n  # spares: below every chain member
+        return n + pos if pos <= hook else n - pos  # spares: below every chain member
     return -2 * n - 1
 
 
 def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
                    order: Sequence[int], hook: int, agent: int, d_min: float, gain: float,
-                   tuning: Tuning) -> list[Task]:
+                   tuning: Tuning, walls: Sequence[Segment] = (),
+                   d_max: float = math.inf) -> list[Task]:
     """Below the base-side link, above the pull: keep `give_way` d_min from every body with
     right of way over this one (`chain_rank`).
 
@@ -295,11 +314,49 @@ def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
         return []
     mine = chain_rank(me, order, hook, agent)
     lo = tuning.give_way * d_min
+    taut = d_max - tuning.anchor_margin - ANCHORED_TOL  # a base-side link this long holds
     return [DistanceTask(f"give-way-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
             for j, h in sorted(known.items())
             if j != 0 and now - h.t <= tuning.stale_after
             and chain_rank(j, order, hook, agent) > mine
-            and math.dist(p, h.pos) < lo + tuning.avoid_horizon]
+            and math.dist(p, h.pos) < lo + tuning.avoid_horizon
+            and not _behind_member(p, j, h, known, order, hook, agent, walls, d_min, taut)]
+
+
+def _behind_member(p: Vec, j: int, h: Heard, known: Mapping[int, Heard],
+                   order: Sequence[int], hook: int, agent: int, walls: Sequence[Segment],
+                   clearance: float, anchored_at: float) -> bool:
+    """Chain member j is held by its base-side link (at least `anchored_at` [m] long) and
+    `p` lies behind it: in the half-plane away from j's way to the node it is pulled to (the
+    next one, or the agent for the agent's antenna; round the walls, by the first detour
+    point of that way).  Then this node is not in j's way: j cannot move on anyway.
+
+    A taut member needs no way from a spare beside or behind it, and 1.5 d_min from it
+    closed a lane (u-turn seed 709: four spares below a member in the 8 m that antennas can
+    use of a 20 m corridor, the robot 3.3 m short of its via point for 375 s).  Spares and
+    the agent, whose way this node does not know, are given way all round.  The way, not the
+    straight line: in a door, a spare beside a member that must go through it is ahead of
+    it (room-door seed 701: judged by the straight line, the spare kept the door, 12 of 50
+    seeds stalled); and a member with slack behind it is held by whatever keeps it, maybe
+    this node (room-door seed 904: a member pinned between the door's end and a spare at
+    d_min, the spare pinned by the other end)."""
+    if j not in order:
+        return False
+    pos = order.index(j)
+    if pos > hook:
+        return False
+    outward = agent if pos == hook else order[pos + 1]
+    o = known.get(outward)
+    back = known.get(order[pos - 1] if pos > 0 else 0)
+    if o is None or back is None or math.dist(h.pos, back.pos) < anchored_at:
+        return False  # a member with slack behind it could move, were this node not there
+    qx, qy = h.pos
+    way = None
+    if walls:
+        way = first_waypoint(corner_graph(tuple(walls), clearance + DETOUR_MARGIN), h.pos,
+                             o.pos, clearance)
+    wx, wy = o.pos if way is None else way
+    return (p[0] - qx) * (wx - qx) + (p[1] - qy) * (wy - qy) < 0.0
 
 
 def rejoin_tasks(
@@ -383,8 +440,12 @@ def antenna_levels(
 ) -> list[list[Task]]:
     """Prioritised task levels of antenna `me` on the chain base -> order -> (agent)."""
     own = limits[me]
+
+    def mutual(j: int) -> bool:  # another antenna: it keeps d_min (and spreads) from me too
+        return j != 0 and j != agent
+
     avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, own.d_min, gain, tuning,
-                            limits=limits)
+                            limits=limits, mutual=mutual)
 
     def lim(other: int, margin: float) -> float:
         hi = min(own.d_max, limits[other].d_max)
@@ -397,7 +458,8 @@ def antenna_levels(
         rejoin = rejoin_tasks(me, p, now, known, order, own.d_min, lim, gain, tuning)
         if not rejoin:
             return [avoid]
-        way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning)
+        way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning,
+                         walls, own.d_max)
         return [avoid, way, rejoin]
     pos = order.index(me)
     prev = order[pos - 1] if pos > 0 else 0
@@ -415,8 +477,9 @@ def antenna_levels(
                       gain)
             for _ in (0,) if agent_link == me and agent in known]
         return [avoid, keep_agent, keep_next, keep_prev]
-    spread = spread_tasks(me, p, now, known, own.d_min, gain, tuning)
-    way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning)
+    spread = spread_tasks(me, p, now, known, own.d_min, gain, tuning, mutual)
+    way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning,
+                         walls, own.d_max)
     if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
         # A spare's base-side link carries no part of the bridge, so giving way outranks it:
         # a spare held to its neighbour across a door would block the chain member that
@@ -451,6 +514,11 @@ def antenna_levels(
     return [avoid, keep_prev, way, detour or pull, spread]
 
 
+def _is_antenna(j: int) -> bool:
+    """For the robot: every other body but the base (index 0) is an antenna."""
+    return j != 0
+
+
 def robot_levels(
     me: int, p: Vec, now: float, known: Mapping[int, Heard], attached: int | None, goal: Vec | None,
     limits: Mapping[int, Limits], walls: Sequence[Segment], clearance: float, gain: float,
@@ -464,8 +532,10 @@ def robot_levels(
     its link to the base), which cannot give way without breaking the chain.
     """
     own = limits[me]
+    # every antenna keeps d_min from the robot, more than the robot keeps from it: the robot
+    # shares the feed-forward with all of them (section 15 of docs/control-decisions.md)
     avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
-                            own.d_min * tuning.agent_yield, limits)
+                            own.d_min * tuning.agent_yield, limits, mutual=_is_antenna)
     levels: list[list[Task]] = [avoid]
     if attached is None:  # the chain links no antenna to it: a robot waits for one (the
         return levels      # elected chain was empty), it does not drive off out of reach
