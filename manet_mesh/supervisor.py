@@ -50,7 +50,8 @@ class Supervisor:
         order, link = decision.order, decision.agent_link
         reason = ("greedy chain of every antenna" if decision.complete
                   else "a longer partial chain" if prev is not None and len(order) > len(prev)
-                  else "kept previous")
+                  else "a partial chain carrying more of the bridge"
+                  if prev is not None and order != prev else "kept previous")
         if not decision.complete and not chain_is_connected(positions, self.r_max, order):
             order = greedy_chain(positions, self.r_max, members)
             link = closest_antenna(positions, order) if order else None

@@ -12,6 +12,7 @@ from hypothesis.extra import numpy as hnp
 
 from manet_mesh.network.chain import (
     ChainDecision,
+    carried,
     chain_is_connected,
     closest_antenna,
     greedy_chain,
@@ -172,6 +173,24 @@ def test_virtual_chain_takes_a_partial_chain_longer_than_a_partial_previous_one(
     sup = Supervisor(radii(pos), view=ChainView(4, (1,), 1))
     view, reason = sup.update(pos)
     assert view == ChainView(5, (1, 2), 2) and reason == "a longer partial chain"
+
+
+def test_virtual_chain_takes_a_partial_chain_that_carries_more_of_the_bridge() -> None:
+    """u-turn seed 749: a complete kept chain whose agent's antenna is its first (the rest
+    spares behind it) gives way to a partial greedy chain with more antennas up to the
+    agent's antenna, if that one reaches the agent; the antenna left out rejoins."""
+    pos = nodes((0, 0), (10, 0), (5, 1), (-11, 0), (20, 0))  # base, 1, 2, 3, agent
+    assert greedy_chain(pos, radii(pos)) == (2, 1)  # antenna 3 is 13 m from 2: partial
+    assert carried(pos, radii(pos), (1, 2, 3)) == 1 and carried(pos, radii(pos), (2, 1)) == 2
+    d = virtual_chain(pos, radii(pos), previous=(1, 2, 3))
+    assert (d.order, d.agent_link, d.complete) == ((2, 1), 1, False)
+    sup = Supervisor(radii(pos), view=ChainView(4, (1, 2, 3), 1))
+    view, reason = sup.update(pos)
+    assert view == ChainView(5, (2, 1), 1)
+    assert reason == "a partial chain carrying more of the bridge"
+    far = nodes((0, 0), (10, 0), (5, 1), (-11, 0), (23, 0))  # the agent 13 m from antenna 1
+    assert carried(far, radii(far), (2, 1)) == 0  # carries nothing: the kept chain stays
+    assert virtual_chain(far, radii(far), previous=(1, 2, 3)).order == (1, 2, 3)
 
 
 def test_virtual_chain_without_previous_takes_the_partial_chain() -> None:

@@ -879,6 +879,46 @@ def test_a_partial_walk_longer_than_the_kept_partial_chain_is_committed_without_
                                      unchained=("antenna-3",), links=(18.0, 18.0), margin=2.0)
 
 
+@pytest.mark.parametrize(("seen", "kept"), [
+    (("antenna-1", 10.0, True), False),
+    (("antenna-1", 10.0, False), True),  # not heard fresh: the walk carries nothing
+    (("antenna-1", R - 1.0, True), True)])  # beyond r_max - the walk's margin (2 m)
+def test_a_partial_walk_carrying_more_of_the_bridge_replaces_a_complete_kept_chain(
+        seen: AgentSeen, kept: bool) -> None:
+    """As the supervisor (network/chain.carries_more): the kept chain carries the bridge
+    with one antenna (the agent's antenna is its first; two spares beyond it), the walk,
+    partial, with two.  Kept only when the walk's agent's antenna did not hear the agent
+    fresh within r_max - margin."""
+    p = params(3, period=1.0, margin=2.0)
+    pos = line(3)
+    base = ElectionNode("base", "base", params=p)
+    base.on_tick(0.0, pos["base"], table(pos, "base", 0.0), frozenset(pos))
+    base.persisted(1, 0.01)
+    every = ("antenna-1", "antenna-2", "antenna-3")
+    near_1 = (("antenna-1", 10.0, True),)
+    out = base.on_message(Report("antenna-1", "base", 1, "walk", every, (18.0,) * 3, near_1,
+                                 True), 0.05)
+    assert out.decision is not None and out.decision.agent_link == "antenna-1"
+    out = base.on_tick(1.0, pos["base"], table(pos, "base", 1.0), frozenset(pos))
+    assert out.effects == [PersistEpoch(2)]
+    base.persisted(2, 1.0)
+    walk = Report("antenna-2", "base", 2, "walk", ("antenna-2", "antenna-1"), (18.0, 12.0),
+                  (seen,), True)
+    out = base.on_message(walk, 1.1)
+    assert [type(m) for m in out.messages if isinstance(m, Probe)] == [Probe]
+    probed = Report("antenna-1", "base", 2, "probe", every, (18.0,) * 3, near_1, True)
+    out = base.on_message(probed, 1.2)
+    if kept:
+        assert [n for _, n in _notes(out)] == ["epoch 2: kept previous"]
+        assert base.committed is not None and base.committed.order == every
+        return
+    assert _notes(out) == [("chain_committed",
+                            "epoch 2: a partial chain carrying more of the bridge")]
+    assert out.decision == Committed(2, ("antenna-2", "antenna-1"), "antenna-1", False,
+                                     unchained=("antenna-3",), links=(18.0, 12.0),
+                                     margin=2.0)
+
+
 def test_an_antenna_relays_each_stretched_report_once_toward_the_base() -> None:
     p = params(3)
     a2 = ElectionNode("antenna-2", "antenna", params=p)

@@ -514,11 +514,6 @@ def antenna_levels(
     return [avoid, keep_prev, way, detour or pull, spread]
 
 
-def _is_antenna(j: int) -> bool:
-    """For the robot: every other body but the base (index 0) is an antenna."""
-    return j != 0
-
-
 def robot_levels(
     me: int, p: Vec, now: float, known: Mapping[int, Heard], attached: int | None, goal: Vec | None,
     limits: Mapping[int, Limits], walls: Sequence[Segment], clearance: float, gain: float,
@@ -532,10 +527,8 @@ def robot_levels(
     its link to the base), which cannot give way without breaking the chain.
     """
     own = limits[me]
-    # every antenna keeps d_min from the robot, more than the robot keeps from it: the robot
-    # shares the feed-forward with all of them (section 15 of docs/control-decisions.md)
     avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
-                            own.d_min * tuning.agent_yield, limits, mutual=_is_antenna)
+                            own.d_min * tuning.agent_yield, limits)
     levels: list[list[Task]] = [avoid]
     if attached is None:  # the chain links no antenna to it: a robot waits for one (the
         return levels      # elected chain was empty), it does not drive off out of reach

@@ -17,7 +17,10 @@ A round of epoch e (docs/election.md has the sequence diagram):
    judges its next link; the kept chain is committed if every link holds (the paper keeps
    k(t_k-1)), else the partial walk (the kept chain is broken; un-chained members listed);
    a partial walk that chains more antennas than the kept chain is committed either way
-   (the kept chain was partial itself: as the supervisor, network/chain.virtual_chain);
+   (the kept chain was partial itself: as the supervisor, network/chain.virtual_chain),
+   and so is one that carries the bridge with more antennas (from the base up to the
+   agent's antenna, which must hear the agent) than the kept chain
+   (network/chain.carries_more);
    a round started by a loss or a broken link sends its Probe beside the walk, so that a
    partial walk costs no second pass (the decision is the same; only its time differs);
 5. the agent's link is the chained antenna closest to it (step 4); a decision equal to the
@@ -275,10 +278,33 @@ class ElectionNode(NodeCore):
         elif r.walk is not None and len(r.walk[0]) > len(r.path):
             # the kept chain is partial and the walk chained more: as the supervisor does
             self._decide_walk(r, "a longer partial chain", now, out)
+        elif r.walk is not None and self._carries_more(r, msg.agent):
+            self._decide_walk(r, "a partial chain carrying more of the bridge", now, out)
         else:
             prev = self.committed.agent_link if self.committed is not None else None
             link = choose_agent_link(msg.agent, r.path, prev, self.rank)
             self._commit(r, r.path, link, msg.links, False, True, "kept previous", out, now)
+
+    def _carries_more(self, r: _Round, kept_agent: tuple[AgentSeen, ...]) -> bool:
+        """The partial walk carries the bridge with more antennas than the kept chain
+        `r.path`: more of them from the base up to the agent's antenna, which must have
+        heard the agent fresh within r_max - the walk's margin, or the chain carries nothing
+        (network/chain.carries_more, the supervisor's rule)."""
+        assert r.walk is not None
+        chain, _, agent = r.walk
+        return self._carried(chain, agent, r.margin) > self._carried(r.path, kept_agent,
+                                                                       r.margin)
+
+    def _carried(self, chain: tuple[str, ...], agent: tuple[AgentSeen, ...],
+                 margin: float) -> int:
+        prev = self.committed.agent_link if self.committed is not None else None
+        link = choose_agent_link(agent, chain, prev, self.rank)
+        if link is None:
+            return 0
+        reach = min((d for name, d, fresh in agent if name == link and fresh), default=None)
+        if reach is None or reach > self.params.r_max[link] - margin:
+            return 0
+        return chain.index(link) + 1
 
     def _probe_path(self, r: _Round) -> tuple[str, ...]:
         prev = self.committed.order if self.committed is not None else ()

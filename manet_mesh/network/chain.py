@@ -62,6 +62,32 @@ def closest_antenna(positions: FloatArray, candidates: Chain) -> int:
     return min(candidates, key=lambda i: (math.hypot(p[i, 0] - ax, p[i, 1] - ay), i))
 
 
+def carried(positions: FloatArray, r_max: FloatArray, chain: Chain) -> int:
+    """How many antennas of `chain` carry the bridge: those from the base up to the agent's
+    antenna (closest_antenna), that one included, the ones beyond it being spares; 0 when
+    that antenna is farther than its r_max from the agent (the chain carries nothing)."""
+    if not chain:
+        return 0
+    p = np.asarray(positions, dtype=np.float64)
+    hook = closest_antenna(p, chain)
+    reach = math.hypot(float(p[hook, 0] - p[-1, 0]), float(p[hook, 1] - p[-1, 1]))
+    return chain.index(hook) + 1 if reach <= float(r_max[hook]) else 0
+
+
+def carries_more(positions: FloatArray, r_max: FloatArray, fresh: Chain,
+                 previous: Chain) -> bool:
+    """The greedy chain `fresh` carries the bridge with more antennas than `previous`
+    (`carried`).
+
+    A kept chain's spares (the antennas beyond the agent's antenna) add nothing to the
+    bridge, and where they cannot pass the antennas ahead of them (a lane narrower than
+    two clearances) they never will: u-turn seeds 749, 1019, 1049 and 3010 (1 in 50) stood
+    20.5 m short of a via point for 390 s with three antennas carrying the bridge and six
+    spares behind them, while the greedy chain, partial, carried six.
+    """
+    return carried(positions, r_max, fresh) > carried(positions, r_max, previous)
+
+
 def chain_is_connected(positions: FloatArray, r_max: FloatArray, chain: Chain) -> bool:
     """Every consecutive pair of base + chain is within radio range both ways."""
     p = np.asarray(positions, dtype=np.float64)
@@ -93,12 +119,14 @@ def virtual_chain(
     The paper keeps the previous chain because it was complete; a partial one kept after a
     loss or a pause held an antenna that came back out of the chain for good (seen: a
     paused antenna, back 12 s later, never chained again in the 17 s left of the run).
+    A partial greedy chain that `carries_more` of the bridge is taken too.
     """
     n = np.asarray(positions).shape[0] - 2 if members is None else len(members)
     fresh = greedy_chain(positions, r_max, members)
     complete = len(fresh) == n
     longer = previous is not None and len(fresh) > len(previous)
-    order = fresh if complete or previous is None or longer else previous
+    order = fresh if complete or previous is None or longer or carries_more(
+        positions, r_max, fresh, previous) else previous
     candidates = order or fresh
     link = closest_antenna(positions, candidates) if candidates else None
     return ChainDecision(order, link, complete)
