@@ -95,8 +95,10 @@ class Node:
                                     sc.obstacles, sc.gain, self.tuning)
             sol = solve(levels, self.pos, self.v_max)
             out = StepOutput(sol.v, sol.active)
-            self.held = "keep-prev" in sol.active and any(
-                a.startswith("avoid") for a in sol.active)
+            # pinned: by avoidance and the base-side link, or by avoidance alone in two
+            # directions (a wall or body on each side); either way it cannot make room
+            avoiding = sum(a.startswith("avoid") for a in sol.active)
+            self.held = avoiding >= 2 or ("keep-prev" in sol.active and avoiding > 0)
         elif sc.agent.kind == "human":
             out = self._human(t)
         else:

@@ -143,3 +143,23 @@ def test_two_antennas_keeping_d_min_from_each_other_settle_instead_of_oscillatin
     assert distance == pytest.approx(6.0, abs=1e-3)
     jumps, distance = _head_on(1.0)  # the full feed-forward: the cycle, inside d_min
     assert min(jumps) > 1.0 and distance < 5.9
+
+
+def test_an_antenna_pinned_between_a_wall_and_the_robot_reports_itself_held() -> None:
+    """u-turn seed 2010: the agent's antenna, a wall on one side and the robot closing on the
+    other, fled at v_max and was squeezed to 5.29 m of the robot and 5.25 m of the wall (the
+    robot keeps only agent_yield d_min from an antenna not held).  Pinned by avoidance in
+    two directions it is held, so the robot keeps full d_min from it (decision 7)."""
+    from manet_mesh.node import ChainView, Node
+    from manet_mesh.scenario import load_scenario
+
+    sc = load_scenario("u-turn")  # the divider: x = 0, y from 20 to 70
+    agent = len(sc.nodes) - 1
+    hook = Node(1, sc, (-6.0, 40.0))
+    hook.hear(agent, (-11.9, 40.0), (1.0, 0.0), 0.0)  # 5.9 m away, closing at 1 m/s
+    out = hook.control(0.0, ChainView(3, (1,), 1))
+    assert sum(a.startswith("avoid") for a in out.active) == 2 and hook.held
+    free = Node(1, sc, (-10.0, 40.0))  # off the wall: it can make room
+    free.hear(agent, (-15.9, 40.0), (1.0, 0.0), 0.0)
+    free.control(0.0, ChainView(3, (1,), 1))
+    assert not free.held
