@@ -136,6 +136,15 @@ def _as_heard(h: Heard, now: float, horizon: float) -> Heard:
                  h.held)
 
 
+def _fed_forward(h: Heard, j: int, mutual: Callable[[int], bool] | None,
+                 share: float) -> Vec:
+    """The velocity of body j fed forward by a bound kept from it [m/s]: all of it, or
+    `share` of it when j keeps the same bound from this node (Tuning.mutual_share)."""
+    if mutual is None or share == 1.0 or not mutual(j):
+        return h.vel
+    return share * h.vel[0], share * h.vel[1]
+
+
 JOINT_TOL = 1e-6  # a wall's end this close to another wall is a joint of the two [m]
 
 
@@ -193,7 +202,7 @@ def avoidance_tasks(
     `tuning.predict_horizon`; that is undone for it).  `free_clearance`, when given, applies
     to bodies that did not report themselves held.  `mutual(j)` says that body j keeps the
     same clearance from this one: its velocity is then fed forward by `tuning.mutual_share`
-    only (`shared_rate`).
+    only (`_fed_forward`).
     """
     tasks: list[Task] = list(wall_tasks(p, walls, wall_clearance, gain, tuning))
     share = tuning.mutual_share
@@ -214,10 +223,9 @@ def avoidance_tasks(
         qx, qy = h.pos
         if math.hypot(px - qx, py - qy) < (body_reach if silent or h.held else free_reach):
             lo = body_clearance if free_clearance is None or h.held or silent else free_clearance
-            vel = h.vel if mutual is None or share == 1.0 or not mutual(j) else (
-                share * h.vel[0], share * h.vel[1])
             tasks.append(DistanceTask(f"avoid-{j}", h.pos, lo, math.inf, gain,
-                                      (1.0, 0.0) if me > j else (-1.0, 0.0), vel))
+                                      (1.0, 0.0) if me > j else (-1.0, 0.0),
+                                      _fed_forward(h, j, mutual, share)))
     return tasks
 
 
@@ -236,11 +244,9 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     for j in sorted(known):
         h = known[j]
         if now - h.t <= stale_after and math.dist(p, h.pos) < reach:
-            vel = h.vel if mutual is None or share == 1.0 or not mutual(j) else (
-                share * h.vel[0], share * h.vel[1])
             tasks.append(DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
                                       (1.0, 0.0) if me > j else (-1.0, 0.0),  # _away_from
-                                      vel))
+                                      _fed_forward(h, j, mutual, share)))
     return tasks
 
 
