@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
@@ -143,6 +144,31 @@ def _fed_forward(h: Heard, j: int, mutual: Callable[[int], bool] | None,
     if mutual is None or share == 1.0 or not mutual(j):
         return h.vel
     return share * h.vel[0], share * h.vel[1]
+
+
+def nearby(p: Vec, now: float, known: Mapping[int, Heard], reach: float,
+           stale_after: float) -> dict[int, Heard]:
+    """The bodies that a step's avoidance, spread and give-way tasks can be about: those
+    heard lately closer than `reach` [m] (at least every such task's distance threshold),
+    and those not heard lately, which avoidance judges by where they were heard.
+
+    Only a filter: each task function applies its own test to what passes.  A node hears
+    every body in radio range, and most are a link or more away, far beyond the thresholds;
+    measured once here, they are not measured again by each function.
+    """
+    px, py = p
+    out = {}
+    for j, h in known.items():
+        q = h.pos
+        if now - h.t > stale_after or math.hypot(px - q[0], py - q[1]) < reach:
+            out[j] = h
+    return out
+
+
+def _body_reach(tuning: Tuning, d_min: float) -> float:
+    """A reach for `nearby` that covers avoidance, spread and give-way of an antenna [m];
+    1e-6 above the largest threshold, so no rounding of a distance can make a difference."""
+    return max(1.0, tuning.spread, tuning.give_way) * d_min + tuning.avoid_horizon + 1e-6
 
 
 JOINT_TOL = 1e-6  # a wall's end this close to another wall is a joint of the two [m]
@@ -303,10 +329,19 @@ def chain_rank(node: int, order: Sequence[int], hook: int, agent: int) -> int:
     return -2 * n - 1
 
 
+@lru_cache(maxsize=16)
+def _rank_map(order: tuple[int, ...], hook: int, agent: int) -> dict[int, int]:
+    """chain_rank of the agent and of every antenna in `order`, for one chain in force."""
+    ranks = {j: chain_rank(j, order, hook, agent) for j in order}
+    ranks[agent] = chain_rank(agent, order, hook, agent)
+    return ranks
+
+
 def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
                    order: Sequence[int], hook: int, agent: int, d_min: float, gain: float,
                    tuning: Tuning, walls: Sequence[Segment] = (),
-                   d_max: float = math.inf) -> list[Task]:
+                   d_max: float = math.inf,
+                   near: Mapping[int, Heard] | None = None) -> list[Task]:
     """Below the base-side link, above the pull: keep `give_way` d_min from every body with
     right of way over this one (`chain_rank`).
 
@@ -315,16 +350,20 @@ def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
     (room-door seed 515: the agent's antenna, a chain member behind it and a spare, jammed
     below the door for 175 s).  The one with less right of way now backs off first, as far
     as its own base-side link allows, and the chain files through in order.
+
+    `near`, when given, holds every body of `known` that can be given way to (`nearby`).
     """
     if tuning.give_way <= 1.0:
         return []
-    mine = chain_rank(me, order, hook, agent)
+    ranks = _rank_map(tuple(order), hook, agent)
+    unranked = -2 * len(order) - 1  # chain_rank of an antenna no chain holds
+    mine = ranks.get(me, unranked)
     lo = tuning.give_way * d_min
     taut = d_max - tuning.anchor_margin - ANCHORED_TOL  # a base-side link this long holds
     return [DistanceTask(f"give-way-{j}", h.pos, lo, math.inf, gain, _away_from(me, j), h.vel)
-            for j, h in sorted(known.items())
+            for j, h in sorted((known if near is None else near).items())
             if j != 0 and now - h.t <= tuning.stale_after
-            and chain_rank(j, order, hook, agent) > mine
+            and ranks.get(j, unranked) > mine
             and math.dist(p, h.pos) < lo + tuning.avoid_horizon
             and not _behind_member(p, j, h, known, order, hook, agent, walls, d_min, taut)]
 
@@ -450,7 +489,8 @@ def antenna_levels(
     def mutual(j: int) -> bool:  # another antenna: it keeps d_min (and spreads) from me too
         return j != 0 and j != agent
 
-    avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, own.d_min, gain, tuning,
+    near = nearby(p, now, known, _body_reach(tuning, own.d_min), tuning.stale_after)
+    avoid = avoidance_tasks(me, p, now, near, walls, own.d_min, own.d_min, gain, tuning,
                             limits=limits, mutual=mutual)
 
     def lim(other: int, margin: float) -> float:
@@ -465,7 +505,7 @@ def antenna_levels(
         if not rejoin:
             return [avoid]
         way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning,
-                         walls, own.d_max)
+                             walls, own.d_max, near)
         return [avoid, way, rejoin]
     pos = order.index(me)
     prev = order[pos - 1] if pos > 0 else 0
@@ -483,9 +523,9 @@ def antenna_levels(
                       gain)
             for _ in (0,) if agent_link == me and agent in known]
         return [avoid, keep_agent, keep_next, keep_prev]
-    spread = spread_tasks(me, p, now, known, own.d_min, gain, tuning, mutual)
+    spread = spread_tasks(me, p, now, near, own.d_min, gain, tuning, mutual)
     way = give_way_tasks(me, p, now, known, order, hook, agent, own.d_min, gain, tuning,
-                         walls, own.d_max)
+                         walls, own.d_max, near)
     if pos > hook:  # a spare beyond the agent's antenna: advance toward the agent
         # A spare's base-side link carries no part of the bridge, so giving way outranks it:
         # a spare held to its neighbour across a door would block the chain member that

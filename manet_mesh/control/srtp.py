@@ -192,8 +192,7 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
     # always-on tasks, and each band task's rates at either bound.
     n = len(levels)
     fixed: list[list[RowT]] = []  # per level: rows of the non-band tasks
-    # band tasks not active (yet), by priority: (task index, level, DistanceTask.band_terms)
-    pending: list[tuple[int, int, tuple[float, float, float, float, float]]] = []
+    band: list[Band] = []  # band tasks by priority: (task index, level, band_terms)
     names: list[str] = []  # of every task by priority
     kept: list[bool] = []  # ... and whether it is in the solution (a band task: once active)
     always = False  # any non-band task at all
@@ -202,27 +201,51 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
         for task in level:
             names.append(task.name)
             if isinstance(task, DistanceTask):
-                pending.append((len(kept), li, task.band_terms(p)))
+                band.append((len(kept), li, task.band_terms(p)))
                 kept.append(False)
             else:
                 rows.extend(task.rows(p))
                 kept.append(True)
                 always = True
         fixed.append(rows)
-
-    before: list[State] = [(0.0, 0.0, ())] * n
+    before: list[State] = [_AT_REST] * n
     solved: list[Vec | None] = [None] * n
-    vx, vy = _compose_from(fixed, 0, before[0], before, solved) if always else (0.0, 0.0)
+    vx, vy = _compose_from(fixed, 0, _AT_REST, before, solved) if always else (0.0, 0.0)
+    # Most steps of most nodes activate nothing: no band task needs its bound
+    for _, _, (jx, jy, rel, lo_rate, hi_rate) in band:
+        dsigma = jx * vx + jy * vy + rel
+        if dsigma < lo_rate - ACTIVATION_TOL or dsigma > hi_rate + ACTIVATION_TOL:
+            vx, vy = _with_active_set(fixed, band, kept, before, solved, vx, vy)
+            break
+    v = (vx, vy)
+    return Solution(saturate(v, v_max), v, tuple(compress(names, kept)))
+
+
+Band = tuple[int, int, tuple[float, float, float, float, float]]
+_AT_REST: State = (0.0, 0.0, ())
+
+
+def _with_active_set(fixed: list[list[RowT]], band: list[Band], kept: list[bool],
+                     before: list[State], solved: list[Vec | None],
+                     vx: float, vy: float) -> Vec:
+    """solve()'s activation loop, once a band task needs its bound; sets `kept`.
+
+    A release trial of the task activated last, with nothing let go since, is known without
+    composing: the motion without it is the one that activated it, so it stays held (the
+    trial's test is the exact negation of activation's, on the same floats).
+    """
+    pending = list(band)  # band tasks not active (yet), by priority
+    terms: dict[int, Band] = {}  # held task -> its band entry
     per_level: list[list[RowT]] = list(fixed)  # fixed rows, then the held ones by priority
     held: dict[int, list[int]] = {}  # level -> task indices of its held rows
-    terms: dict[int, tuple[int, tuple[float, float, float, float, float]]] = {
-        ti: (li, bt) for ti, li, bt in pending}
-
-    def grow(skip: set[int]) -> None:
-        """Activate the first band task that needs its bound, re-solve, repeat."""
-        nonlocal vx, vy
+    last: int | None = None  # the task activated last, if nothing was let go since
+    released: set[int] = set()
+    skip: set[int] = released
+    while True:
+        # grow: activate the first band task that needs its bound, re-solve, repeat
         while pending:
-            for k, (ti, li, (jx, jy, rel, lo_rate, hi_rate)) in enumerate(pending):
+            for k, entry in enumerate(pending):
+                ti, li, (jx, jy, rel, lo_rate, hi_rate) = entry
                 if ti in skip:
                     continue
                 dsigma = jx * vx + jy * vy + rel  # what the motion without it would do
@@ -234,6 +257,8 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
                     continue
                 del pending[k]
                 kept[ti] = True
+                terms[ti] = entry
+                last = ti
                 order = held.get(li)
                 if order is None:
                     held[li] = [ti]
@@ -246,19 +271,26 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
                 vx, vy = _compose_from(per_level, li, before[li], before, solved)
                 break
             else:
-                return  # nothing newly active
-
-    def release() -> bool:
-        """Let go of the first held task that the motion without it keeps in its band."""
-        nonlocal vx, vy
-        for ti in sorted(t for order in held.values() for t in order):
-            if ti in released:
+                break  # nothing newly active
+        if skip is not released:  # the last grow, with every task allowed back: done
+            return vx, vy
+        # An active band task holds sigma *at* its bound (an equality row), which also
+        # forbids moving deeper into the band.  When the motion without it keeps the band
+        # anyway (a lower task pulls the node away from the bound), it leaves the active set:
+        # set-based tasks are inequalities (Moe et al. 2016).  Each task leaves at most once
+        # per step, and one that the tasks activated after it would push out of its band
+        # comes back (last grow).
+        for ti in sorted(terms):
+            if ti in released or ti == last:
                 continue
-            li, (jx, jy, rel, lo_rate, hi_rate) = terms[ti]
+            entry = terms[ti]
+            _, li, (jx, jy, rel, lo_rate, hi_rate) = entry
             at = len(fixed[li]) + held[li].index(ti)
             rows = per_level[li][:at] + per_level[li][at + 1:]
-            trial = [*per_level[:li], rows, *per_level[li + 1:]]
-            wx, wy = _compose_from(trial, li, before[li])
+            trial_before, trial_solved = list(before), list(solved)
+            trial_solved[li] = None
+            wx, wy = _compose_from([*per_level[:li], rows, *per_level[li + 1:]], li,
+                                   before[li], trial_before, trial_solved)
             dsigma = jx * wx + jy * wy + rel
             if lo_rate - ACTIVATION_TOL <= dsigma <= hi_rate + ACTIVATION_TOL:
                 held[li].remove(ti)
@@ -266,23 +298,15 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
                     del held[li]
                 per_level[li] = rows
                 kept[ti] = False
-                bisect.insort(pending, (ti, li, terms[ti][1]))
+                del terms[ti]
+                bisect.insort(pending, entry)
                 released.add(ti)
-                solved[li] = None
-                vx, vy = _compose_from(per_level, li, before[li], before, solved)
-                return True
-        return False
-
-    # An active band task holds sigma *at* its bound (an equality row), which also forbids
-    # moving deeper into the band.  When the motion without it keeps the band anyway (a
-    # lower task pulls the node away from the bound), it leaves the active set: set-based
-    # tasks are inequalities (Moe et al. 2016).  Each task leaves at most once per step, and
-    # one that the tasks activated after it would push out of its band comes back (last grow).
-    released: set[int] = set()
-    grow(released)
-    while held and release():
-        grow(released)
-    if released:
-        grow(set())
-    v = (vx, vy)
-    return Solution(saturate(v, v_max), v, tuple(compress(names, kept)))
+                last = None
+                # the trial is the composition now in force: keep its states
+                before[:], solved[:] = trial_before, trial_solved
+                vx, vy = wx, wy
+                break
+        else:  # nothing to let go: a last grow if anything was let go before
+            if not released:
+                return vx, vy
+            skip = set()
