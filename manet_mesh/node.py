@@ -39,7 +39,7 @@ class ChainView:
     agent_link: int | None
 
 
-@dataclass
+@dataclass(slots=True)
 class StepOutput:
     vel: Vec  # commanded velocity [m/s]
     active: tuple[str, ...]  # tasks that shaped it

@@ -573,8 +573,10 @@ def robot_levels(
     its link to the base), which cannot give way without breaking the chain.
     """
     own = limits[me]
-    avoid = avoidance_tasks(me, p, now, known, walls, own.d_min, clearance, gain, tuning,
-                            own.d_min * tuning.agent_yield, limits)
+    free = own.d_min * tuning.agent_yield
+    reach = max(own.d_min, free) + tuning.avoid_horizon + 1e-6  # see _body_reach
+    avoid = avoidance_tasks(me, p, now, nearby(p, now, known, reach, tuning.stale_after),
+                            walls, own.d_min, clearance, gain, tuning, free, limits)
     levels: list[list[Task]] = [avoid]
     if attached is None:  # the chain links no antenna to it: a robot waits for one (the
         return levels      # elected chain was empty), it does not drive off out of reach

@@ -55,6 +55,7 @@ State = tuple[float, float, Basis]  # (vx, vy, basis) that the levels above a le
 
 
 _EPS_SQ = SINGULAR_EPS**2
+_AT_REST: State = (0.0, 0.0, ())  # no velocity, nothing constrained yet
 _LAMBDA_SQ = DAMPING_MAX**2
 
 
@@ -117,56 +118,57 @@ def damped_solve(rows: Sequence[RowT]) -> Vec:
 
 
 def _compose_from(levels: Sequence[Sequence[RowT]], start: int, state: State,
-                  before: list[State] | None = None,
-                  solved: list[Vec | None] | None = None) -> Vec:
+                  before: list[State], solved: list[Vec | None]) -> Vec:
     """compose() of levels[start:], resumed from the state the levels above `start` left.
 
-    `before[l]`, when given, is set to the state before each level l >= start: what a later
-    re-solve that changes only level l and below resumes from.  `solved[l]` caches level l's
-    own damped_solve, which does not depend on the levels above (None: not solved yet).
+    `before[l]` is set to the state before each level l >= start: what a later re-solve
+    that changes only level l and below resumes from.  `solved[l]` caches level l's own
+    damped_solve, which does not depend on the levels above (None: not solved yet).
+    A level acts only while the basis holds fewer than two directions, so the projections
+    below are written out for none or one (the same operations as a loop over the basis).
     """
     vx, vy, basis = state
     n = len(levels)
     for li in range(start, n):
-        if before is not None:
-            before[li] = (vx, vy, basis)
+        before[li] = (vx, vy, basis)
         rows = levels[li]
         if not rows:
             continue
         if len(basis) >= 2:  # the plane is fully constrained: lower levels cannot act
-            if before is not None:
-                before[li + 1:] = [(vx, vy, basis)] * (n - li - 1)
+            before[li + 1:] = [(vx, vy, basis)] * (n - li - 1)
             break
-        if solved is None:
-            lx, ly = damped_solve(rows)
-        else:
-            own = solved[li]
-            if own is None:
-                own = solved[li] = damped_solve(rows)
-            lx, ly = own
-        for ux, uy in basis:  # N_1..k-1: remove what the levels above constrain
+        own = solved[li]
+        if own is None:
+            own = solved[li] = damped_solve(rows)
+        lx, ly = own
+        if basis:  # N_1..k-1: remove what the levels above constrain
+            ((ux, uy),) = basis
             d = ux * lx + uy * ly
             lx -= d * ux
             ly -= d * uy
         vx += lx
         vy += ly
         for jx, jy, _ in rows:  # extend the orthonormal basis (Gram-Schmidt)
-            rx, ry = jx, jy
-            for ux, uy in basis:
-                d = ux * rx + uy * ry
-                rx -= d * ux
-                ry -= d * uy
+            if not basis:
+                norm = math.hypot(jx, jy)
+                if norm > RANK_TOL * norm:  # any row but a zero one
+                    basis = ((jx / norm, jy / norm),)
+                continue
+            ((ux, uy),) = basis
+            d = ux * jx + uy * jy
+            rx = jx - d * ux
+            ry = jy - d * uy
             norm = math.hypot(rx, ry)
             if norm > RANK_TOL * math.hypot(jx, jy):  # sin(angle to the span) > RANK_TOL
-                basis = (*basis, (rx / norm, ry / norm))
-                if len(basis) >= 2:
-                    break
+                basis = (basis[0], (rx / norm, ry / norm))
+                break
     return vx, vy
 
 
 def compose(levels: Sequence[Sequence[RowT]]) -> Vec:
     """SRTP composition of prioritised levels (highest first), see the module docstring."""
-    return _compose_from(levels, 0, (0.0, 0.0, ()))
+    n = len(levels)
+    return _compose_from(levels, 0, _AT_REST, [_AT_REST] * n, [None] * n)
 
 
 def saturate(v: Vec, v_max: float) -> Vec:
@@ -222,7 +224,6 @@ def solve(levels: Sequence[Sequence[Task]], p: Vec, v_max: float) -> Solution:
 
 
 Band = tuple[int, int, tuple[float, float, float, float, float]]
-_AT_REST: State = (0.0, 0.0, ())
 
 
 def _with_active_set(fixed: list[list[RowT]], band: list[Band], kept: list[bool],
