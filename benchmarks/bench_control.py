@@ -3,7 +3,9 @@
     python -m benchmarks.bench_control [--repeat N] [--json PATH]
 
 Per-node step = Node.control() of every node of a mid-mission two-walls state (task policy,
-SRTP, activation; no logging), timed one call at a time with perf_counter_ns.  Loop = simulate()
+SRTP, activation; no logging), timed one call at a time with perf_counter_ns.  It measures the
+control core as installed: compiled by mypyc (the default install, manet_mesh/_core.py), or
+Python with MANET_MESH_PURE_PYTHON=1; the first line says which.  Loop = simulate()
 with no recorder, plots and process start excluded; median of --repeat runs.
 """
 
@@ -13,6 +15,7 @@ import argparse
 import statistics
 import time
 
+import manet_mesh
 from benchmarks.figures import write_json
 from manet_mesh.control.policy import Tuning
 from manet_mesh.node import Node
@@ -65,7 +68,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--json", metavar="PATH", help="also write the figures here")
     args = parser.parse_args()
-    figures: dict[str, float | int | str] = {}
+    figures: dict[str, float | int | str] = {"core_compiled": int(manet_mesh.CORE == "compiled")}
+    print(f"control core: {manet_mesh.CORE}")
     for key, value in node_step_us().items():
         print(f"node step {key:<24} {value:8.1f} us")
         figures[key] = value

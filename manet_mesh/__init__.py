@@ -6,3 +6,7 @@ every node, the virtual chain of Section 3.2, and the run log users' tools read.
 """
 
 __version__ = "0.1.0"
+
+from manet_mesh._core import choose as _choose_core
+
+CORE = _choose_core()  # "compiled", "python" or "stale": how the control core runs
