@@ -5,8 +5,11 @@ from __future__ import annotations
 import importlib.machinery
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import manet_mesh
@@ -70,3 +73,35 @@ def test_the_form_in_use_is_the_one_announced() -> None:
     assert compiled == [manet_mesh.CORE == "compiled"] * 2, (manet_mesh.CORE, compiled)
     if os.environ.get("CI") == "true":  # .ci/run installs it: the benchmarks' figures need it
         assert manet_mesh.CORE == "compiled"
+
+
+CHILD = """
+import sys
+import numpy as np
+import manet_mesh
+from manet_mesh.scenario import load_scenario
+from manet_mesh.sim import simulate
+np.save(sys.argv[1], simulate(load_scenario(sys.argv[2])).pos)
+print(manet_mesh.CORE)
+"""
+
+
+@pytest.mark.slow  # two scenarios, each simulated in two child processes
+@pytest.mark.parametrize("scenario", ["two-walls", "u-turn"])
+def test_the_compiled_core_computes_the_same_floats_as_its_source(
+        tmp_path: Path, scenario: str) -> None:
+    """Every position of a full run, compiled and as Python: the same to the last bit (the
+    same operations on IEEE doubles, and math's own functions).  Where the core is not
+    compiled both runs are Python, and this compares the two with each other."""
+    forms = {}
+    for name, pure in (("as_installed", "0"), ("python", "1")):
+        out = tmp_path / f"{name}.npy"
+        env = {**os.environ, _core.PURE_ENV: pure}
+        done = subprocess.run([sys.executable, "-c", CHILD, str(out), scenario], env=env,
+                              capture_output=True, text=True, timeout=300, check=True)
+        forms[name] = (done.stdout.strip(), np.load(out))
+    assert forms["python"][0] == "python"
+    assert forms["as_installed"][0] == manet_mesh.CORE
+    a, b = forms["as_installed"][1], forms["python"][1]
+    assert a.shape == b.shape, (a.shape, b.shape)
+    assert np.array_equal(a, b), float(np.abs(a - b).max())
