@@ -17,6 +17,13 @@ Segment = tuple[float, float, float, float]  # (ax, ay, bx, by) [m]
 FloatArray = NDArray[np.float64]
 
 
+def distance(p: tuple[float, float], q: tuple[float, float]) -> float:
+    """||p - q|| [m]: the same float as math.dist(p, q) (both are CPython's vector_norm of
+    the two differences), without building the two sequences that math.dist takes, which
+    compiled code (manet_mesh/_core.py) would box for every call."""
+    return math.hypot(p[0] - q[0], p[1] - q[1])
+
+
 def closest_point_on_segment(
     px: float, py: float, seg: Segment
 ) -> tuple[float, float, float]:

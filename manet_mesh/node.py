@@ -23,6 +23,7 @@ from manet_mesh.control.policy import (
 from manet_mesh.control.srtp import Solution, saturate, solve
 from manet_mesh.control.tasks import Vec
 from manet_mesh.events import Event, EventKind, make_event
+from manet_mesh.geometry import distance
 from manet_mesh.scenario import Scenario
 
 WAIT_SPEED = 0.05  # an agent slower than this with its comfort task on is waiting [m/s]
@@ -116,7 +117,7 @@ class Node:
         while not self.route_done:
             wp = ag.route[self.waypoint]
             tol = ag.goal_tolerance if wp.kind == "goal" else ag.via_tolerance
-            if math.dist(self.pos, wp.pos) > tol:
+            if distance(self.pos, wp.pos) > tol:
                 return wp.pos
             kind = EventKind.GOAL_REACHED if wp.kind == "goal" else EventKind.VIA_REACHED
             events.append(make_event(

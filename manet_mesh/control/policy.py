@@ -29,7 +29,7 @@ from typing import Literal
 
 from manet_mesh.control.tasks import DistanceTask, PositionTask, Task, Vec
 from manet_mesh.control.visibility import corner_graph, first_waypoint, round_body, visible
-from manet_mesh.geometry import Segment, closest_point_on_segment
+from manet_mesh.geometry import Segment, closest_point_on_segment, distance
 
 PriorityMode = Literal["anchored", "paper"]
 DETOUR_MARGIN = 1.0  # detour points lie this much beyond a corner's clearance [m]
@@ -269,7 +269,7 @@ def spread_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard], d_min:
     tasks: list[Task] = []
     for j in sorted(known):
         h = known[j]
-        if now - h.t <= stale_after and math.dist(p, h.pos) < reach:
+        if now - h.t <= stale_after and distance(p, h.pos) < reach:
             tasks.append(DistanceTask(f"spread-{j}", h.pos, lo, math.inf, gain,
                                       (1.0, 0.0) if me > j else (-1.0, 0.0),  # _away_from
                                       _fed_forward(h, j, mutual, share)))
@@ -289,7 +289,7 @@ def detour_tasks(p: Vec, target: Vec, walls: Sequence[Segment], clearance: float
     beyond a wall's end or convex corner, from where it sees round it; obstacle avoidance keeps
     it off the walls meanwhile.  No way round: no detour (the pull presses on).
     """
-    if not tuning.detour or math.dist(p, target) <= reach:
+    if not tuning.detour or distance(p, target) <= reach:
         return []
     if not any(closest_point_on_segment(p[0], p[1], seg)[2] <= clearance + 1.0 for seg in walls):
         return []
@@ -364,7 +364,7 @@ def give_way_tasks(me: int, p: Vec, now: float, known: Mapping[int, Heard],
             for j, h in sorted((known if near is None else near).items())
             if j != 0 and now - h.t <= tuning.stale_after
             and ranks.get(j, unranked) > mine
-            and math.dist(p, h.pos) < lo + tuning.avoid_horizon
+            and distance(p, h.pos) < lo + tuning.avoid_horizon
             and not _behind_member(p, j, h, known, order, hook, agent, walls, d_min, taut)]
 
 
@@ -393,7 +393,7 @@ def _behind_member(p: Vec, j: int, h: Heard, known: Mapping[int, Heard],
     outward = agent if pos == hook else order[pos + 1]
     o = known.get(outward)
     back = known.get(order[pos - 1] if pos > 0 else 0)
-    if o is None or back is None or math.dist(h.pos, back.pos) < anchored_at:
+    if o is None or back is None or distance(h.pos, back.pos) < anchored_at:
         return False  # a member with slack behind it could move, were this node not there
     qx, qy = h.pos
     way = None
@@ -433,7 +433,7 @@ def rejoin_tasks(
     anchors = [j for j in (0, *order) if j in known]
     if not anchors:
         return []
-    j = min(anchors, key=lambda a: math.dist(p, known[a].pos))
+    j = min(anchors, key=lambda a: distance(p, known[a].pos))
     return [link_task("rejoin", me, j, known[j], lim(j, tuning.follow_margin), gain)]
 
 
@@ -542,7 +542,7 @@ def antenna_levels(
                                             _away_from(me, goal))]
         reach = tuning.advance_to * own.d_min
         detour = detour_tasks(p, known[goal].pos, walls, own.d_min, gain, tuning, reach)
-        if not detour and math.dist(p, known[goal].pos) > reach:
+        if not detour and distance(p, known[goal].pos) > reach:
             detour = round_body_tasks(p, known[goal].pos, avoid, gain, tuning)
         return [avoid, way, keep_prev, detour or advance, spread]
     outward = agent if pos == hook else order[pos + 1]
@@ -555,7 +555,7 @@ def antenna_levels(
     # keeps the link): go round the wall instead.
     reach = lim(outward, tuning.follow_margin)
     detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
-    if not detour and math.dist(p, known[outward].pos) > reach:
+    if not detour and distance(p, known[outward].pos) > reach:
         detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
     return [avoid, keep_prev, way, detour or pull, spread]
 

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
-from manet_mesh.geometry import Segment, closest_point_on_segment, segments_cross
+from manet_mesh.geometry import Segment, closest_point_on_segment, distance, segments_cross
 
 Vec = tuple[float, float]
 
@@ -110,7 +110,7 @@ def corner_graph(walls: tuple[Segment, ...], offset: float) -> CornerGraph:
         for j in range(i + 1, len(points)):
             q = points[j]
             if visible(p, q, walls):
-                d = math.dist(p, q)
+                d = distance(p, q)
                 edges[i].append((j, d))
                 edges[j].append((i, d))
     return CornerGraph(walls, tuple(corners), tuple(points), tuple(tuple(e) for e in edges))
@@ -157,7 +157,7 @@ def first_waypoint(graph: CornerGraph, start: Vec, target: Vec,
     heap: list[tuple[float, int]] = []
     for i, q in enumerate(pts):
         if visible(q, target, walls):
-            to_target[i] = math.dist(q, target)
+            to_target[i] = distance(q, target)
             heapq.heappush(heap, (to_target[i], i))
     done = [False] * n
     while heap:
@@ -174,7 +174,7 @@ def first_waypoint(graph: CornerGraph, start: Vec, target: Vec,
     for i, q in enumerate(pts):
         if to_target[i] == math.inf or not visible(start, q, walls):
             continue
-        way = math.dist(start, q) + to_target[i]
+        way = distance(start, q) + to_target[i]
         if best is None or way < best[0]:
             best = (way, i)
     if best is None:
@@ -184,7 +184,7 @@ def first_waypoint(graph: CornerGraph, start: Vec, target: Vec,
     # the point after a reached one is aimed at only when it is in sight from here, not
     # only from the point: 1 m from the divider's end point, across the divider's line, the
     # next point down the far lane lies behind the divider (found by the property test)
-    if math.dist(start, pts[i]) >= ARRIVED or not visible(start, nxt, walls):
+    if distance(start, pts[i]) >= ARRIVED or not visible(start, nxt, walls):
         return pts[i]
     return nxt
 
