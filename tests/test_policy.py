@@ -12,9 +12,13 @@ from manet_mesh.control.policy import (
     Heard,
     Limits,
     Tuning,
+    _body_reach,
     avoidance_tasks,
+    give_way_tasks,
+    nearby,
     predicted,
     silent_nearby,
+    spread_tasks,
 )
 
 coord = st.floats(-100.0, 100.0)
@@ -163,3 +167,32 @@ def test_an_antenna_pinned_between_a_wall_and_the_robot_reports_itself_held() ->
     free.hear(agent, (-15.9, 40.0), (1.0, 0.0), 0.0)
     free.control(0.0, ChainView(3, (1,), 1))
     assert not free.held
+
+
+heard_body = st.builds(Heard, st.tuples(st.floats(-30.0, 30.0), st.floats(-30.0, 30.0)),
+                       st.tuples(speed, speed), st.floats(7.0, 10.0), st.booleans())
+
+
+@given(st.dictionaries(st.integers(0, 9), heard_body, max_size=9),
+       st.tuples(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0)),
+       st.permutations(list(range(1, 8))))
+def test_the_nearby_filter_changes_no_body_task(known: dict[int, Heard], p: tuple[float, float],
+                                                 order: list[int]) -> None:
+    """antenna_levels hands avoidance, spread and give-way only the bodies `nearby` lets
+    through: each must make the very tasks it makes of every body heard.  Bodies heard at
+    t 7-10 s, judged at 10 s: some are stale (stale_after 1 s), some at every distance."""
+    me, now, d_min, tuning = 9, 10.0, 6.0, Tuning()
+    known.pop(me, None)
+    limits = {j: Limits(16.0, d_min, 24.0, 1.5) for j in range(10)}
+    near = nearby(p, now, known, _body_reach(tuning, d_min), tuning.stale_after)
+    for bodies in (known, near):
+        assert set(bodies) <= set(known)
+    assert (avoidance_tasks(me, p, now, near, [], d_min, d_min, 0.5, tuning, limits=limits)
+            == avoidance_tasks(me, p, now, known, [], d_min, d_min, 0.5, tuning, limits=limits))
+    assert (spread_tasks(me, p, now, near, d_min, 0.5, tuning)
+            == spread_tasks(me, p, now, known, d_min, 0.5, tuning))
+    chain, hook, agent = order[:6], 4, 8  # me (9): an antenna no chain holds gives way to all
+    assert (give_way_tasks(me, p, now, known, chain, hook, agent, d_min, 0.5, tuning, (), 16.0,
+                           near)
+            == give_way_tasks(me, p, now, known, chain, hook, agent, d_min, 0.5, tuning, (),
+                              16.0))
