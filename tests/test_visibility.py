@@ -206,3 +206,29 @@ def test_a_corner_wall_is_implied_by_its_nearer_neighbour_even_at_a_rounded_end(
     inside = wall_tasks((12.0, 25.0), ((8.0, 20.0, 8.0, 40.0), (8.0, 20.0, 30.0, 20.0)),
                         6.0, 0.5, Tuning())  # an inside corner: both walls keep a task
     assert len(inside) == 2
+
+
+ROOM_DOOR = ((-6.5, 20.0, -20.0, 20.0), (-20.0, 20.0, -20.0, -20.0), (-20.0, -20.0, 20.0, -20.0),
+             (20.0, -20.0, 20.0, 20.0), (20.0, 20.0, 6.5, 20.0), (-20.0, 20.0, -20.0, 60.0),
+             (-20.0, 60.0, 20.0, 60.0), (20.0, 60.0, 20.0, 20.0))
+
+
+def test_a_member_giving_way_into_a_wall_backs_off_along_its_base_side_link() -> None:
+    """room-door seed 3016: antenna-6 (chain position 4) 6 m below the door's left end and
+    6 m from antenna-1, the next member, which has the right of way and stood 6 m from the
+    door's right end.  Giving way pushed antenna-6 straight into its end of the door, and
+    neither moved for 164 s.  It now backs off toward antenna-5, its base-side neighbour,
+    which frees the door; with the next member far off (no give-way push), nothing changes."""
+    lim = {i: Limits(16.0, 6.0, 24.0, 1.5) for i in range(9)}
+    order, agent = (3, 7, 4, 5, 6, 1, 2), 8
+    me, p = 6, (-1.22, 17.14)
+    known = {5: Heard((-7.28, 7.98), (0.0, 0.0), 0.0), 1: Heard((4.15, 14.48), (0.0, 0.0), 0.0),
+             2: Heard((7.33, 29.65), (0.0, 0.0), 0.0), 8: Heard((10.5, 44.82), (0.0, 0.0), 0.0)}
+    lv = antenna_levels(me, p, 0.0, known, order, 2, agent, lim, ROOM_DOOR, 0.5, Tuning())
+    assert [t.name for t in lv[3]] == ["retreat"]
+    v = solve(lv, p, 1.5).v
+    to_prev = (known[5].pos[0] - p[0], known[5].pos[1] - p[1])
+    assert v[0] * to_prev[0] + v[1] * to_prev[1] > 0.5 * math.hypot(*to_prev), v  # backs off
+    away = {**known, 1: Heard((4.15, 4.0), (0.0, 0.0), 0.0)}  # 14 m off: nothing to give way
+    lv = antenna_levels(me, p, 0.0, away, order, 2, agent, lim, ROOM_DOOR, 0.5, Tuning())
+    assert not any(t.name == "retreat" for level in lv for t in level)

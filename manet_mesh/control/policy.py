@@ -557,7 +557,45 @@ def antenna_levels(
     detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
     if not detour and distance(p, known[outward].pos) > reach:
         detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
-    return [avoid, keep_prev, way, detour or pull, spread]
+    retreat = retreat_tasks(p, way, known.get(prev), known[outward].pos, reach, walls,
+                            own.d_min, gain, tuning)
+    return [avoid, keep_prev, way, retreat, detour or pull, spread]
+
+
+RETREAT_STEP = 1.0  # a retreat asks for this much less of the base-side link at a time [m]
+PRESSED_TOL = 0.5  # a wall this close beyond its clearance holds a node against it [m]
+
+
+def retreat_tasks(p: Vec, way: Sequence[Task], prev: Heard | None, outward: Vec,
+                  reach: float, walls: Sequence[Segment], clearance: float, gain: float,
+                  tuning: Tuning) -> list[Task]:
+    """Below giving way: back off along one's own base-side link when giving way is blocked.
+
+    A give-way task pushes a node straight away from the body it gives way to.  When a
+    wall stands that way, the push and the wall's avoidance are one line, and the node does
+    not move at all (room-door seed 3016: two chain members side by side in the door, each
+    `clearance` from one end of it; the one behind was pushed into its end of the door for
+    164 s, the one ahead held 6 m from it and from the other end).  The way back along the
+    base-side link is free (the chain came that way), and only shortens that link.  Only
+    while the link outward has slack (shorter than the pull's `reach` [m]): backing off
+    must not stretch it.
+    """
+    if not tuning.detour or prev is None or distance(p, outward) >= reach:
+        return []
+    if distance(p, prev.pos) <= tuning.advance_to * clearance:
+        return []  # close to the base-side neighbour already: avoidance holds it there
+    px, py = p
+    for task in way:
+        if not isinstance(task, DistanceTask) or task.value(p) >= task.lo:
+            continue  # no give-way pushes
+        ax, ay = px - task.q[0], py - task.q[1]  # away from the body given way to
+        for seg in walls:
+            cx, cy, dist = closest_point_on_segment(px, py, seg)
+            if dist <= clearance + PRESSED_TOL and ax * (cx - px) + ay * (cy - py) > 0.0:
+                hi = distance(p, prev.pos) - RETREAT_STEP
+                return [DistanceTask("retreat", prev.pos, 0.0, hi, gain, (1.0, 0.0),
+                                     prev.vel)]
+    return []
 
 
 def robot_levels(
