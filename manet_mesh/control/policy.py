@@ -557,8 +557,11 @@ def antenna_levels(
     detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
     if not detour and distance(p, known[outward].pos) > reach:
         detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
-    retreat = retreat_tasks(p, way, known.get(prev), known[outward].pos, reach, walls,
-                            own.d_min, gain, tuning)
+    # antennas only: an antenna the agent presses into a wall is held (section 7 of
+    # docs/control-decisions.md), and the agent then keeps its distance
+    retreat = retreat_tasks(p, [t for t in way if t.name != f"give-way-{agent}"],
+                            known.get(prev), known[outward].pos, reach, walls, own.d_min, gain,
+                            tuning)
     return [avoid, keep_prev, way, retreat, detour or pull, spread]
 
 
@@ -569,7 +572,8 @@ PRESSED_TOL = 0.5  # a wall this close beyond its clearance holds a node against
 def retreat_tasks(p: Vec, way: Sequence[Task], prev: Heard | None, outward: Vec,
                   reach: float, walls: Sequence[Segment], clearance: float, gain: float,
                   tuning: Tuning) -> list[Task]:
-    """Below giving way: back off along one's own base-side link when giving way is blocked.
+    """Below giving way: back off along one's own base-side link when giving way to another
+    antenna (`way`) is blocked.
 
     A give-way task pushes a node straight away from the body it gives way to.  When a
     wall stands that way, the push and the wall's avoidance are one line, and the node does
