@@ -14,8 +14,9 @@ from manet_mesh.election.messages import Ack, Committed, Output, PersistEpoch
 from manet_mesh.network.link import LinkModel, LinkParams
 from manet_mesh.node import ChainView
 from manet_mesh.scenario import Scenario, load_scenario
-from manet_mesh.swarm.electionport import ElectionPort
+from manet_mesh.swarm.electionport import EPOCH_BLOCK, ElectionPort
 from manet_mesh.swarm.options import resolve
+from manet_mesh.wire import EPOCH_LIMIT
 
 
 @pytest.fixture(scope="module")
@@ -167,10 +168,35 @@ def test_an_epoch_is_persisted_before_anything_of_it_is_sent(sc: Scenario,
     base, fakes = make_port(sc, tmp_path, name="base")
     base.carry_out(Output(messages=[Ack("base", "antenna-1", 7, "k")],
                           effects=[PersistEpoch(7)]), 1.0)
-    assert fakes.epoch_at_send and fakes.epoch_at_send[0] == "7"
-    assert (tmp_path / "base.epoch").read_text() == "7"
+    ceiling = 7 + EPOCH_BLOCK - 1
+    assert fakes.epoch_at_send and fakes.epoch_at_send[0] == str(ceiling)
+    assert (tmp_path / "base.epoch").read_text() == str(ceiling)
     again, _ = make_port(sc, tmp_path, name="base")  # a restarted base reads it back
-    assert again.node.durable == 7 and again.node.seen == 7
+    assert again.node.durable == ceiling and again.node.seen == ceiling
+
+
+def test_epochs_inside_the_reserved_block_need_no_write(sc: Scenario, tmp_path: Path) -> None:
+    """One fsync per EPOCH_BLOCK epochs, and the file always bounds every epoch used, so a
+    base restarted at any point starts above each epoch its predecessor sent."""
+    base, fakes = make_port(sc, tmp_path, name="base")
+    used = range(1, 2 * EPOCH_BLOCK + 3)
+    for e in used:
+        base.carry_out(Output(messages=[Ack("base", "antenna-1", e, "k")],
+                              effects=[PersistEpoch(e)]), float(e))
+        assert int(fakes.epoch_at_send[-1]) >= e  # durable before its first message
+    assert base.epoch_writes == 3
+    again, _ = make_port(sc, tmp_path, name="base")
+    assert again.node.seen >= max(used)
+    everyone = frozenset(n.name for n in sc.nodes)
+    again.node.on_tick(0.0, (0.0, 0.0), {}, everyone)
+    out = again.node.on_tick(100.0, (0.0, 0.0), {}, everyone)  # past the settle time
+    assert out.effects and out.effects[0].epoch > max(used)
+
+
+def test_the_reserved_ceiling_stays_encodable(sc: Scenario, tmp_path: Path) -> None:
+    base, _ = make_port(sc, tmp_path, name="base")
+    base.carry_out(Output(effects=[PersistEpoch(EPOCH_LIMIT - 5)]), 1.0)
+    assert int((tmp_path / "base.epoch").read_text()) == EPOCH_LIMIT - 1
 
 
 # -- the protocol's timing, and the port's edges (from mutation survivors) -------------------

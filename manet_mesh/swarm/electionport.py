@@ -1,7 +1,8 @@
 """The election side of one node process: the sans-IO protocol wired to the radio and the log.
 
 `manet_mesh.election` decides; this module carries its decisions out (docs/election.md,
-"Integrating"): it persists the base's epoch with fsync before anything of that epoch leaves,
+"Integrating"): it persists the base's epoch with fsync before anything of that epoch leaves
+(in blocks: one write reserves EPOCH_BLOCK epochs, see `_persist`),
 sends election messages through the node's outbox (one sequence with its poses) on
 `manet/<run>/elect/<name>`, judges received ones by the same link model as poses, hands them
 to the protocol when the link delivers them, and tells the node which chain to follow.
@@ -38,7 +39,7 @@ from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.swarm.options import RunOptions
 from manet_mesh.swarm.outbox import Outbox
-from manet_mesh.wire import Reject, SeqFilter
+from manet_mesh.wire import EPOCH_LIMIT, Reject, SeqFilter
 
 Vec = tuple[float, float]
 # Real time: what a node's loop may add to a hop before it hands a delivered message over
@@ -49,6 +50,12 @@ PUMP_WAIT = 0.01  # [wall s]
 # middleware), beyond the link delay; measured p99 120 ms of middleware delay beside a
 # CPU hog, pauses of 225 ms and more [wall s].
 HOST_ALLOWANCE = 0.25
+# The base makes an epoch durable by writing a ceiling EPOCH_BLOCK above it: the epochs up to
+# the ceiling need no write of their own, and a restarted base starts above the ceiling, so
+# no epoch is used twice (I2).  A round starts every step in lockstep and an fsync costs
+# 8-12 ms on this machine kind, which was most of a 10-antenna step's wait before its walk.
+# A restart skips at most this many epochs, far inside core.EPOCH_JUMP (2**20).
+EPOCH_BLOCK = 1024  # [1]
 
 
 def walk_margin(sc: Scenario, lockstep: bool, hop: float) -> float:
@@ -153,16 +160,27 @@ class ElectionPort:
         if self.is_base and epoch_file.exists():
             persisted = int(epoch_file.read_text().strip() or 0)
         self.persisted_epoch = persisted  # [1] a restarted base's memory of its epochs
+        self.reserved = persisted  # [1] the durable ceiling: epochs up to it may be used
+        self.epoch_writes = 0  # [1] fsynced writes of the epoch file
         self.node = ElectionNode(name, kind, params=election_params(names, scenario, options),
                                  persisted_epoch=persisted)
 
     def _persist(self, epoch: int) -> None:
+        """Make `epoch` durable: a no-op while it is within the reserved block, else write
+        and fsync a new ceiling `epoch + EPOCH_BLOCK - 1` (the hi/lo scheme of sequence
+        allocators).  The file always holds a bound on every epoch used, which is all a
+        restarted base needs (it starts above it)."""
+        if epoch <= self.reserved:
+            return
+        ceiling = max(epoch, min(epoch + EPOCH_BLOCK - 1, EPOCH_LIMIT - 1))  # encodable
         tmp = self.epoch_file.with_suffix(".tmp")
         with tmp.open("w") as fh:
-            fh.write(str(epoch))
+            fh.write(str(ceiling))
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, self.epoch_file)
+        self.reserved = ceiling
+        self.epoch_writes += 1
 
     def carry_out(self, out: Output, now: float) -> None:
         """Carry out an Output in order: effects, messages, decision, events."""
