@@ -6,11 +6,13 @@
 Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
   (process start-up excluded), open field, N antennas.
-- pose latency: wall time from a node's tx record to each receiver's rx record for the same
-  (src, seq) in a real-time run (Zenoh + callback queue + loop pick-up), next to bare Zenoh
-  processes of the same shape run right after it (benchmarks/bare_zenoh.py: the same process
-  count, topology, cells, message size and rate), and the ratio; also a bare pub/sub between
-  two idle processes.
+- pose latency: wall time from a node's tx record (just after its put) to each receiver's
+  Zenoh callback (the rx record's `arrived` stamp) for the same (src, seq) in a real-time
+  run, next to bare Zenoh processes of the same shape run right after it, which stamp at
+  their callback too (benchmarks/bare_zenoh.py: the same process count, topology, cells,
+  message size and rate), and the ratio; also to the receiver's rx record (its loop took
+  it: + the inbound queue and the loop's pick-up), `pose_latency_loop_*`; also a bare
+  pub/sub between two idle processes.
 - JSON keys (--json): `realtime_missed_fraction_<P>`, `pose_latency_p50_ms_<P>`,
   `bare_latency_p50_ms_<P>`, `rss_mb_median_<P>` (P processes), `lockstep_<chain>_steps_per_s_<N>`
   (N antennas), ...
@@ -130,7 +132,7 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
         missed = total = 0
         sizes: list[int] = []
         tx: dict[tuple[str, int], float] = {}
-        rx: list[tuple[str, int, float]] = []
+        rx: list[tuple[str, int, float, float | None]] = []
         for path in (tmp / "run" / "nodes").glob("*.mcap"):
             log = read_node_log(path, ["used", "tx", "rx"])
             for u in log.leaf("used"):
@@ -140,8 +142,10 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                 if r["type"] == "pose":
                     tx[(log.name, r["seq"])] = r["wall"]
                     sizes.append(int(r["bytes"]))
-            rx.extend((r["src"], r["seq"], r["wall"]) for r in log.leaf("rx"))
-        lat = [(w - tx[(s, q)]) * 1e3 for s, q, w in rx if (s, q) in tx]
+            rx.extend((r["src"], r["seq"], r["wall"], r.get("arrived")) for r in log.leaf("rx"))
+        # to the receiver's Zenoh callback, as bare Zenoh measures; and to its loop's rx
+        lat = [(a - tx[(s, q)]) * 1e3 for s, q, _, a in rx if (s, q) in tx and a is not None]
+        lat_loop = [(w - tx[(s, q)]) * 1e3 for s, q, w, _ in rx if (s, q) in tx]
         # the baseline right after, same shape: processes, topology, cells, size, rate
         opts = resolve({"clock": "realtime", "traffic": traffic})
         bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
@@ -152,6 +156,8 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
         p50, p99 = percentile(lat, 0.5), percentile(lat, 0.99)
         return {"status": status, "missed_pct": 100.0 * missed / max(1, total),
                 "steps": total, "lat_p50_ms": p50, "lat_p99_ms": p99,
+                "loop_p50_ms": percentile(lat_loop, 0.5),
+                "loop_p99_ms": percentile(lat_loop, 0.99),
                 "bare_p50_ms": b50, "bare_p99_ms": b99, "ratio_p50": p50 / b50,
                 "ratio_p99": p99 / b99,
                 "rss_mb_median": statistics.median(rss) if rss else math.nan}
@@ -240,6 +246,8 @@ def main() -> None:
         figures[f"realtime_missed_fraction_{procs}"] = st["missed_pct"] / 100.0
         figures[f"pose_latency_p50_ms_{procs}"] = st["lat_p50_ms"]
         figures[f"pose_latency_p99_ms_{procs}"] = st["lat_p99_ms"]
+        figures[f"pose_latency_loop_p50_ms_{procs}"] = st["loop_p50_ms"]
+        figures[f"pose_latency_loop_p99_ms_{procs}"] = st["loop_p99_ms"]
         figures[f"bare_latency_p50_ms_{procs}"] = st["bare_p50_ms"]
         figures[f"bare_latency_p99_ms_{procs}"] = st["bare_p99_ms"]
         figures[f"rss_mb_median_{procs}"] = st["rss_mb_median"]
@@ -247,7 +255,8 @@ def main() -> None:
               f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
               f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (bare Zenoh, same "
               f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
-              f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); RSS median "
+              f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); to the node loop "
+              f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
               f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
     write_json(a.json, figures)
 

@@ -72,7 +72,8 @@ def test_round_trip_and_embedded_schemas(tmp_path: Path) -> None:
     assert tx.pop("wall") > 1e9 and rx.pop("wall") > 1e9  # wall clock stamps [s]
     assert tx == {"t": 0.6, "type": "pose", "seq": 2, "bytes": 120}
     assert rx == {"t": 0.0, "src": "agent", "type": "pose", "seq": 0,
-                  "t_send": -0.02, "delivered": False, "reason": "out of range", "delay": None}
+                  "t_send": -0.02, "delivered": False, "reason": "out of range", "delay": None,
+                  "arrived": None}
     used = log.leaf("used")[3]
     assert used["neighbours"] == [{"name": "base", "age": 0.01}, {"name": "agent", "age": 0.31}]
     assert used["deadline_missed"] is True and used["compute_us"] == 412.5
@@ -240,12 +241,15 @@ def test_sigkill_loses_at_most_one_flush_period(tmp_path: Path, phase: float, pa
 @given(t=st.floats(0, 1e6), t_send=st.floats(0, 1e6), seq=st.integers(0, 2**62),
        delivered=st.booleans(), delay=st.none() | st.floats(0, 100),
        src=st.sampled_from(["base", "antenna-12", "agent", 'a"b', "é"]),
-       reason=st.sampled_from(["in range", "out of range", "lost"]))
+       reason=st.sampled_from(["in range", "out of range", "lost"]),
+       arrived=st.none() | st.floats(1.6e9, 1.8e9))
 def test_the_rx_fast_path_writes_the_encoders_bytes(t: float, t_send: float, seq: int,
                                                     delivered: bool, delay: float | None,
-                                                    src: str, reason: str) -> None:
+                                                    src: str, reason: str,
+                                                    arrived: float | None) -> None:
     record = {"t": t, "src": src, "type": "pose", "seq": seq, "t_send": t_send,
-              "delivered": delivered, "reason": reason, "delay": delay, "wall": 1.7e9 + t}
+              "delivered": delivered, "reason": reason, "delay": delay, "wall": 1.7e9 + t,
+              "arrived": arrived}
     fast = _rx_json(record)
     if src in ('a"b', "é"):
         assert fast is None  # the general encoder escapes those

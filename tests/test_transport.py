@@ -5,7 +5,9 @@ from __future__ import annotations
 import queue
 import time
 
-from manet_mesh.swarm.bus import Inbound
+import pytest
+
+from manet_mesh.swarm.bus import ElectionFirst, Inbound
 from manet_mesh.swarm.launcher import free_port
 from manet_mesh.swarm.transport import Transport
 
@@ -37,3 +39,16 @@ def test_asking_again_for_live_tokens_reports_them_as_alive_items() -> None:
         while ("base", "inc0") not in seen and (item := _next_alive(tr, deadline)):
             seen.add(tr.keys.member_of(item.key))
         assert ("base", "inc0") in seen
+
+
+def test_the_inbox_hands_election_items_first_each_kind_in_arrival_order() -> None:
+    box = ElectionFirst(maxsize=4)
+    items = [Inbound("msg", "p1", b"1"), Inbound("elect", "e1", b"2"),
+             Inbound("alive", "a1", b""), Inbound("elect", "e2", b"3")]
+    for it in items:
+        box.put_nowait(it)
+    with pytest.raises(queue.Full):
+        box.put_nowait(Inbound("msg", "p2", b"4"))
+    got = [box.get_nowait().key for _ in range(box.qsize())]
+    assert got == ["e1", "e2", "p1", "a1"]
+    assert box.empty()

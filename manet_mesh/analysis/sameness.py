@@ -16,7 +16,8 @@ from typing import Any
 
 from manet_mesh.runlog.nodelog import NODES_DIR, read_node_log
 
-MEASURED = {"used": ("compute_us",), "tx": ("wall",), "rx": ("wall",)}  # host measurements
+# host measurements, not outcomes
+MEASURED = {"used": ("compute_us",), "tx": ("wall",), "rx": ("wall", "arrived")}
 LEAVES = ("state", "chain", "tx", "rx", "used")
 
 

@@ -33,6 +33,11 @@ Figure keys (`TimingReport.figures()`, the top level of timing.json):
   after publishing) to the receiver's rx record (when its loop took the message), from the
   two records' wall stamps [wall ms], on every clock.  (In virtual time it includes the wait
   for the window that handles the message.)
+- `arrival_wall_p50_ms`, `arrival_wall_p99_ms`: the part of it up to the receiver's Zenoh
+  callback (the rx record's `arrived` stamp), which is what bare Zenoh's latency measures;
+  `pickup_wall_p50_ms`, `pickup_wall_p99_ms`: the rest, the inbound queue and the node
+  loop until its rx record [wall ms].  Null without `arrived` stamps (in-memory runs, and
+  logs from before they were written).
 - `late_count`: delivered poses whose middleware share exceeded their modelled delay (real
   time only: they reached the node later than the model said; 0 on the other clocks, where
   it cannot happen).  `late_fraction`: of the delivered.
@@ -121,7 +126,8 @@ class TimingReport:
     def delays(self, cls: str | None = None) -> dict[str, np.ndarray]:
         keep = np.array([cls is None or c == cls for c in self.rx.cls], dtype=bool)
         return {k: np.asarray(getattr(self.rx, k), dtype=float)[keep]
-                for k in ("realized", "modelled", "middleware", "transit_wall")}
+                for k in ("realized", "modelled", "middleware", "transit_wall",
+                          "arrival_wall", "pickup_wall")}
 
     def link_classes(self) -> list[str]:
         r = self.rx
@@ -158,6 +164,10 @@ class TimingReport:
             "middleware_wall_p99_ms": pct(d["middleware"], 99, 1e3 / speed),
             "transit_wall_p50_ms": pct(d["transit_wall"], 50, 1e3),
             "transit_wall_p99_ms": pct(d["transit_wall"], 99, 1e3),
+            "arrival_wall_p50_ms": pct(d["arrival_wall"], 50, 1e3),
+            "arrival_wall_p99_ms": pct(d["arrival_wall"], 99, 1e3),
+            "pickup_wall_p50_ms": pct(d["pickup_wall"], 50, 1e3),
+            "pickup_wall_p99_ms": pct(d["pickup_wall"], 99, 1e3),
             "delivered_count": delivered,
             "lost_count": total(r.lost),
             "sent_in_range_count": in_range,

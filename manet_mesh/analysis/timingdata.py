@@ -61,6 +61,9 @@ class Receipts:
     modelled: list[float] = field(default_factory=list)  # [s]
     middleware: list[float] = field(default_factory=list)  # [sim s]
     transit_wall: list[float] = field(default_factory=list)  # [wall s], tx -> rx stamps
+    # [wall s], tx -> the transport's callback, and callback -> rx (nan where not stamped)
+    arrival_wall: list[float] = field(default_factory=list)
+    pickup_wall: list[float] = field(default_factory=list)
     late: list[bool] = field(default_factory=list)
     # per link class: judged in range by the link model (delivered or lost), lost,
     # out of order, duplicates, sent but never handed over (all / of them in range)
@@ -196,10 +199,14 @@ def receipts(info: RunInfo, logs: list[NodeLog], warmup: float) -> Receipts:
                 out.realized.append(_realized(info, rx, mw))
                 out.late.append(info.clock == "realtime" and mw > float(rx["delay"]) + 1e-12)
                 sent_tx = sent.get((src, seq))
-                w = rx.get("wall")
+                w, a = rx.get("wall"), rx.get("arrived")
+                sw = None if sent_tx is None else sent_tx.get("wall")
                 out.transit_wall.append(
-                    math.nan if sent_tx is None or w is None or "wall" not in sent_tx
-                    else float(w) - float(sent_tx["wall"]))
+                    math.nan if sw is None or w is None else float(w) - float(sw))
+                out.arrival_wall.append(
+                    math.nan if sw is None or a is None else float(a) - float(sw))
+                out.pickup_wall.append(
+                    math.nan if w is None or a is None else float(w) - float(a))
             elif rx["reason"] == "lost":
                 out.judged[cls] += 1
                 out.lost[cls] += 1

@@ -77,7 +77,11 @@ def format_report(rep: TimingReport) -> str:
               f"middleware share in wall time: p50 {_c(f['middleware_wall_p50_ms'], '.2f')} ms, "
               f"p99 {_c(f['middleware_wall_p99_ms'], '.2f')} ms; tx -> rx wall stamps: p50 "
               f"{_c(f['transit_wall_p50_ms'], '.2f')} ms, p99 "
-              f"{_c(f['transit_wall_p99_ms'], '.2f')} ms",
+              f"{_c(f['transit_wall_p99_ms'], '.2f')} ms (to the callback p50 "
+              f"{_c(f['arrival_wall_p50_ms'], '.2f')} / p99 "
+              f"{_c(f['arrival_wall_p99_ms'], '.2f')}; the loop's pick-up p50 "
+              f"{_c(f['pickup_wall_p50_ms'], '.2f')} / p99 "
+              f"{_c(f['pickup_wall_p99_ms'], '.2f')})",
               f"sent in range {f['sent_in_range_count']} = delivered {f['delivered_count']} + "
               f"lost by the model {f['lost_count']} + never handed over "
               f"{f['middleware_missing_in_range_count']} (of {f['middleware_missing_count']} "

@@ -210,14 +210,16 @@ class NodeLogWriter:
 
     def rx(
         self, t: float, src: str, msg_type: str, seq: int, t_send: float,
-        delivered: bool, reason: str, delay: float | None,
+        delivered: bool, reason: str, delay: float | None, arrived: float | None = None,
     ) -> None:
-        """A message received from `src` and the link model's decision (reason, delay [s])."""
+        """A message received from `src` and the link model's decision (reason, delay [s]);
+        `arrived`: when the transport got it [wall s since epoch], None if not measured."""
         record = {
             "t": float(t), "src": str(src), "type": str(msg_type), "seq": operator.index(seq),
             "t_send": float(t_send), "delivered": bool(delivered), "reason": str(reason),
             "delay": None if delay is None else float(delay),
             "wall": time.time(),  # when the node loop took it from the queue [s since epoch]
+            "arrived": None if arrived is None else float(arrived),  # [s since epoch]
         }
         self._write(self._rx_topic, "rx", t, record, _rx_json(record))
 
@@ -260,15 +262,15 @@ def _plain_str(s: str) -> bool:
 def _rx_json(r: Mapping[str, Any]) -> bytes | None:
     """An rx record encoded as `encode` would, byte for byte, about 4x faster (one is
     written per message received); None (the general encoder) for anything unusual."""
-    t, ts, w, d = r["t"], r["t_send"], r["wall"], r["delay"]
+    t, ts, w, d, a = r["t"], r["t_send"], r["wall"], r["delay"], r["arrived"]
     if not (math.isfinite(t) and math.isfinite(ts) and math.isfinite(w)
-            and (d is None or math.isfinite(d))
+            and (d is None or math.isfinite(d)) and (a is None or math.isfinite(a))
             and _plain_str(r["src"]) and _plain_str(r["type"]) and _plain_str(r["reason"])):
         return None
     return (f'{{"t":{t!r},"src":"{r["src"]}","type":"{r["type"]}","seq":{r["seq"]},'
             f'"t_send":{ts!r},"delivered":{"true" if r["delivered"] else "false"},'
             f'"reason":"{r["reason"]}","delay":{"null" if d is None else repr(d)},'
-            f'"wall":{w!r}}}').encode()
+            f'"wall":{w!r},"arrived":{"null" if a is None else repr(a)}}}').encode()
 
 
 @dataclass

@@ -381,6 +381,10 @@ RX_SCHEMA: Final[dict[str, Any]] = {
         "delivered": {"type": "boolean", "description": "the link model let it through"},
         "reason": {"type": "string", "description": "in range, out of range, lost, stale seq"},
         "delay": {"type": ["number", "null"], "description": "link delay [s]; null if dropped"},
+        "wall": {"type": "number", "description": "when the node loop handled it [wall s]"},
+        "arrived": {"type": ["number", "null"],
+                    "description": "when the transport's callback got it [wall s]; null "
+                    "off Zenoh"},
     },
     "additionalProperties": True,
 }

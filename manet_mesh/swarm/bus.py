@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import queue
+from collections import deque
 from collections.abc import Callable
 from typing import Literal, NamedTuple, Protocol, TypeVar
 
@@ -34,6 +35,35 @@ class Inbound(NamedTuple):
     kind: Literal["msg", "elect", "alive", "gone", "grant", "done", "start"]
     key: str
     payload: bytes  # empty for liveliness items
+    # when Zenoh's callback handed it over [wall s since epoch]; None off Zenoh (in memory).
+    # Apart from the loop's `rx` stamp, so that the middleware's delivery and the node
+    # loop's pick-up are measured apart (bare Zenoh stamps at its callback too).
+    arrived: float | None = None
+
+
+class ElectionFirst(queue.Queue[Inbound]):
+    """The node loop's inbox: election items are taken before everything else, each kind in
+    arrival order (queue.Queue's documented extension points, as PriorityQueue uses).
+
+    Why: a round is 3n + 1 hops in a row, and each hop waited in the receiver's inbox
+    behind the poses of the step (lockstep: every node sends its next pose during the
+    round, N (N - 1) of them).  Reordering across kinds changes nothing a node decides:
+    poses and election messages arrive on different subscriptions, which Zenoh does not
+    order against each other either, and each path has its own sequence filter.
+    """
+
+    def _init(self, maxsize: int) -> None:
+        self.election: deque[Inbound] = deque()
+        self.queue: deque[Inbound] = deque()
+
+    def _qsize(self) -> int:
+        return len(self.election) + len(self.queue)
+
+    def _put(self, item: Inbound) -> None:
+        (self.election if item.kind == "elect" else self.queue).append(item)
+
+    def _get(self) -> Inbound:
+        return self.election.popleft() if self.election else self.queue.popleft()
 
 
 def stable_incarnation(name: str, restart: int = 0) -> str:

@@ -257,7 +257,8 @@ class NodeProcess:
             if self.lockstep:  # kept by step until the barrier of that step
                 self.poses.setdefault(msg.step, {})[msg.src] = msg
             else:
-                self.schedule(msg, float(self.node.pos[0]), float(self.node.pos[1]))
+                self.schedule(msg, float(self.node.pos[0]), float(self.node.pos[1]),
+                              item.arrived)
         elif isinstance(msg, ChainMsg):
             if self.lockstep or self.virtual:  # followed from the step it applies to
                 self.chains[msg.applies_step] = msg
@@ -383,8 +384,9 @@ class NodeProcess:
         if copy is not None:
             self.reject(copy.reason, msg.src, msg.t_send if self.lockstep else None)
 
-    def schedule(self, pose: Pose, x: float, y: float) -> None:
-        """Link model on receipt: drop, or queue for release (sim time, or lockstep step)."""
+    def schedule(self, pose: Pose, x: float, y: float, arrived: float | None = None) -> None:
+        """Link model on receipt: drop, or queue for release (sim time, or lockstep step).
+        `arrived`: when the transport's callback got it [wall s since epoch]."""
         delay = self.link.deliver(pose.src, self.cfg.name, pose.seq, pose.pos, (x, y),
                                   t_send=pose.t_send)
         why = "in range" if delay is not None else self.link.why_not(
@@ -393,7 +395,7 @@ class NodeProcess:
             self.out_of_range += 1
             return
         self.log.rx(self.node_t(), pose.src, "pose", pose.seq, pose.t_send,
-                    delay is not None, why, delay)
+                    delay is not None, why, delay, arrived)
         if delay is None:
             return
         if self.lockstep:

@@ -12,13 +12,14 @@ from __future__ import annotations
 import contextlib
 import json
 import queue
+import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import zenoh
 
-from manet_mesh.swarm.bus import Inbound, Keys, cell_subscription, subscriptions
+from manet_mesh.swarm.bus import ElectionFirst, Inbound, Keys, cell_subscription, subscriptions
 from manet_mesh.swarm.cells import Cell, CellGrid, Scope
 
 QUEUE_CAPACITY = 65_536  # inbound items buffered between callback and loop [1]
@@ -78,7 +79,7 @@ class Transport:
         self.prefix = self.keys.prefix
         self.name = name
         self.incarnation = incarnation
-        self.inbox: queue.Queue[Inbound] = queue.Queue(maxsize=QUEUE_CAPACITY)
+        self.inbox: queue.Queue[Inbound] = ElectionFirst(maxsize=QUEUE_CAPACITY)
         self.dropped = 0  # items lost because the loop fell behind [1]
         self._conf = zenoh_config(listen, connect, lease_ms, mode, secure=secure, identity=name)
         self._session: Any = None
@@ -153,7 +154,7 @@ class Transport:
     def _on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
         self._push(Inbound("elect" if self.keys.channel_of(key) == "elect" else "msg", key,
-                           sample.payload.to_bytes()))
+                           sample.payload.to_bytes(), time.time()))
 
     def _on_alive(self, sample: Any) -> None:
         gone = sample.kind == zenoh.SampleKind.DELETE
