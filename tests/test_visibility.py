@@ -232,3 +232,34 @@ def test_a_member_giving_way_into_a_wall_backs_off_along_its_base_side_link() ->
     away = {**known, 1: Heard((4.15, 4.0), (0.0, 0.0), 0.0)}  # 14 m off: nothing to give way
     lv = antenna_levels(me, p, 0.0, away, order, 2, agent, lim, ROOM_DOOR, 0.5, Tuning())
     assert not any(t.name == "retreat" for level in lv for t in level)
+
+
+# zigzag's walls near its first baffle: the corridor x = -12 .. 12 and a baffle from the left
+# wall to (-2, 44)
+ZIGZAG_FIRST_BAFFLE: tuple[Segment, ...] = (
+    (-12, 20, -12, 116), (12, 20, 12, 116), (-12, 44, -2, 44),
+)
+
+
+def test_with_los_the_follower_judges_the_line_to_a_wall_with_the_wider_guard() -> None:
+    """zigzag seed 810 with `--los`: the robot (-1.0, 48.4) crept 11 s round the baffle end
+    (-2, 44), stopped where its line to antenna-7 (-0.7, 37.7), 10.6 m long, would come within
+    los_guard of the end (then that link's bound is los_factor x d_max = 8 m).  The line
+    passed 1.2 m from the end, so antenna-7 saw the full bound and felt no pull.  It now
+    judges the line with los_follow_guard, pulls at the attenuated bound, and heads round the
+    baffle end; the robot's own bound, judged with los_guard, is unchanged."""
+    lim = {i: Limits(16.0, 6.0, 24.0, 1.5) for i in range(10)}
+    tuning = Tuning(los_factor=0.5)
+    order, agent, me = (1, 4, 6, 5, 2, 8, 3, 7), 9, 7
+    p = (-0.7, 37.7)
+    known = {3: Heard((2.5, 27.4), (0.0, 0.0), 0.0), agent: Heard((-1.0, 48.4), (0.0, 0.0), 0.0)}
+    lv = antenna_levels(me, p, 0.0, known, order, me, agent, lim, ZIGZAG_FIRST_BAFFLE, 0.5,
+                        tuning)
+    assert any(t.name == "detour" for level in lv for t in level)  # pulled: round the end
+    v = solve(lv, p, 1.5).v
+    assert v[0] > 1.0 and v[1] > 0.0, v  # east round the baffle end, at speed
+    one = Tuning(los_factor=0.5, los_follow_guard=tuning.los_guard)  # one guard: the stall
+    lv = antenna_levels(me, p, 0.0, known, order, me, agent, lim, ZIGZAG_FIRST_BAFFLE, 0.5, one)
+    pulls = [t for level in lv for t in level if t.name == "keep-agent"]
+    assert [t.hi for t in pulls] == [pytest.approx(16.0 - one.follow_margin)]
+    assert math.hypot(*solve(lv, p, 1.5).v) < 0.5  # it crept

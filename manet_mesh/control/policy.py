@@ -59,6 +59,12 @@ class Tuning:
     # ... and a line passing a wall closer than this counts as cut: a step moves each end up
     # to v_max T (0.45 m), and a link in plain sight that a corner then cuts is broken at once
     los_guard: float = 1.0  # [m]
+    # ... judged by the end that follows (a pull toward the outward neighbour) with this wider
+    # guard: the two-threshold rule of the module docstring for the line's distance to a
+    # wall.  With one guard at both ends the outer node stopped where its line reached the
+    # guard while its follower, seeing the same line just outside, felt no pull (zigzag seed
+    # 810 with `--los`: the robot crept 11 s at a wall's end, its antenna 10.6 m away)
+    los_follow_guard: float = 2.0  # [m]
     # Two antennas keep d_min (and the spread) from each other, both of them: each takes
     # this share of the other's heard velocity as the bound's feed-forward (1: all of it,
     # which makes the pair a period-2 oscillator, docs/control-decisions.md section 15)
@@ -438,7 +444,7 @@ def rejoin_tasks(
 
 
 def link_bound(p: Vec, q: Vec | None, d_max: float, walls: Sequence[Segment],
-               tuning: Tuning) -> float:
+               tuning: Tuning, guard: float | None = None) -> float:
     """A link's comfort bound [m]: `d_max`, or `los_factor` d_max when a wall touches the
     line to the neighbour at `q` in a run whose walls attenuate the radio.
 
@@ -449,10 +455,11 @@ def link_bound(p: Vec, q: Vec | None, d_max: float, walls: Sequence[Segment],
     (section 12 of docs/control-decisions.md) takes the node round the corner, where the full
     bound applies again.  "Touches" includes passing within `los_guard` of a wall: a link
     12.4 m long in plain sight was cut by a corner within one step (zigzag seed 701 with
-    `--los`, the robot's link, the bridge down for 2 samples).
+    `--los`, the robot's link, the bridge down for 2 samples).  `guard` [m]: that distance,
+    `tuning.los_guard` unless given (a follower's pull uses `los_follow_guard`).
     """
     if tuning.los_factor >= 1.0 or q is None or not walls or not _near_wall(
-            p, q, walls, tuning.los_guard):
+            p, q, walls, tuning.los_guard if guard is None else guard):
         return d_max
     return tuning.los_factor * d_max
 
@@ -493,10 +500,11 @@ def antenna_levels(
     avoid = avoidance_tasks(me, p, now, near, walls, own.d_min, own.d_min, gain, tuning,
                             limits=limits, mutual=mutual)
 
-    def lim(other: int, margin: float) -> float:
+    def lim(other: int, margin: float, guard: float | None = None) -> float:
         hi = min(own.d_max, limits[other].d_max)
         if tuning.los_factor < 1.0:
-            hi = link_bound(p, known[other].pos if other in known else None, hi, walls, tuning)
+            hi = link_bound(p, known[other].pos if other in known else None, hi, walls, tuning,
+                            guard)
         return hi - margin
 
     hook = order.index(agent_link) if agent_link in order else len(order) - 1
@@ -549,11 +557,10 @@ def antenna_levels(
     if outward not in known:
         return [avoid, keep_prev, way, spread]
     name = "keep-agent" if outward == agent else "keep-next"
-    pull: list[Task] = [link_task(name, me, outward, known[outward],
-                                  lim(outward, tuning.follow_margin), gain)]
+    reach = lim(outward, tuning.follow_margin, tuning.los_follow_guard)
+    pull: list[Task] = [link_task(name, me, outward, known[outward], reach, gain)]
     # Pulling straight into a wall is pointless (the outward node's keep-prev, not this pull,
     # keeps the link): go round the wall instead.
-    reach = lim(outward, tuning.follow_margin)
     detour = detour_tasks(p, known[outward].pos, walls, own.d_min, gain, tuning, reach)
     if not detour and distance(p, known[outward].pos) > reach:
         detour = round_body_tasks(p, known[outward].pos, avoid, gain, tuning)
