@@ -24,8 +24,9 @@ from manet_mesh.runlog.nodelog import read_node_log
 
 
 def breakdown(out: Path, skip: int = 3) -> dict[str, float]:
-    """Medians [ms] over steps: step length, the base's pose to the first Token, the walk,
-    the Reports, the last Report to the step marker; hops per step."""
+    """Medians [ms] over steps: step length, the base's pose to the first Token, the walk
+    (and its first hop, and the hops after the fifth), the Reports, the last Report to the
+    step marker; hops per step."""
     sends: dict[float, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for path in sorted((out / "nodes").glob("*.mcap")):
         name = path.stem
@@ -47,6 +48,10 @@ def breakdown(out: Path, skip: int = 3) -> dict[str, float]:
         figures["pose_to_walk_ms"].append(1e3 * (tokens[0] - pose))
         figures["walk_ms"].append(1e3 * (tokens[-1] - tokens[0]))
         figures["walk_hops"].append(float(len(tokens)))
+        gaps = [1e3 * (b - a) for a, b in itertools.pairwise(tokens)]
+        if gaps:  # the first hop waits for its receiver's tick (all poses of the step)
+            figures["walk_first_hop_ms"].append(gaps[0])
+            figures["walk_hop_after_fifth_ms"].extend(gaps[5:])
         if reports:
             figures["reports_ms"].append(1e3 * (reports[-1] - reports[0]))
             figures["report_hops"].append(float(len(reports)))

@@ -294,6 +294,9 @@ def test_realtime_launch_with_50_ms_latency(tmp_path: Path,
     assert data["modelled_delay_p50_ms"] == pytest.approx(50.0)
     assert data["middleware_delay_p50_ms"] > 0.0  # Zenoh and the loops cost something
     assert data["middleware_wall_p50_ms"] == pytest.approx(data["middleware_delay_p50_ms"] / 4)
+    # the wall stamps split into Zenoh's delivery (to the callback) and the loop's pick-up
+    assert 0.0 < data["arrival_wall_p50_ms"] <= data["transit_wall_p50_ms"]
+    assert 0.0 <= data["pickup_wall_p50_ms"] <= data["transit_wall_p50_ms"]
     assert data["deadline_miss_fraction"] is not None
     assert data["cpu_percent_mean"] > 0 and data["rss_mb_max"] > 10
     nodes = {r["node"] for r in csv.DictReader((out / RESOURCES_CSV).open())}
