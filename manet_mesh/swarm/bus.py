@@ -45,9 +45,12 @@ class ElectionFirst(queue.Queue[Inbound]):
     """The node loop's inbox: election items are taken before everything else, each kind in
     arrival order (queue.Queue's documented extension points, as PriorityQueue uses).
 
-    Why: a round is 3n + 1 hops in a row, and each hop waited in the receiver's inbox
-    behind the poses of the step (lockstep: every node sends its next pose during the
-    round, N (N - 1) of them).  Reordering across kinds changes nothing a node decides:
+    Why: a round is 3n + 1 hops in a row, and a hop should not wait in the receiver's inbox
+    behind the poses of a step (lockstep: every node sends its next pose during the round,
+    N (N - 1) of them).  Measured, the lockstep rate and 100 processes in real time show no
+    difference beyond the run-to-run spread (results.md, "Scale"): the first hops of a
+    walk wait for their receivers' ticks, not in the queue.  Reordering across kinds
+    changes nothing a node decides:
     poses and election messages arrive on different subscriptions, which Zenoh does not
     order against each other either, and each path has its own sequence filter.
     """
