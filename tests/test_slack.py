@@ -3,6 +3,7 @@ give.  Synthetic logs with known geometry: the figures are computed by hand."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,11 +30,12 @@ D_MAX = 16.0  # [m]
 
 def write(out: Path, gaps: tuple[float, float, float], *, steps: int = 100,
           stop: float | None = None, events: Sequence[tuple[float, str, dict[str, Any]]] = (),
-          agent_kind: str = "robot", goal_x: float = 200.0, dither: float = 0.0) -> Path:
+          agent_kind: str = "robot", goal_x: float = 200.0, dither: float = 0.0,
+          obstacles: Sequence[dict[str, Any]] = ()) -> Path:
     """A line base - antenna-1 - antenna-2 - agent with the three link lengths `gaps` [m];
     the line moves at 1 m/s along x until `stop` [s], then stands still (or, with `dither`,
     the agent steps `dither` [m] forth and back every step)."""
-    sc = {"name": "slack", "seed": 1, "T": T, "obstacles": [],
+    sc = {"name": "slack", "seed": 1, "T": T, "obstacles": list(obstacles),
           "nodes": [{"name": n, "kind": k, "r_max": 24.0, "d_max": D_MAX, "d_min": 6.0,
                      "v_max": 1.5} for n, k in zip(NAMES, KINDS, strict=True)],
           "agent": {"kind": agent_kind, "clearance": 6.0, "goal_tolerance": 1.0,
@@ -60,6 +62,22 @@ def test_the_chain_slack_is_the_sum_of_each_links_room_below_d_max(tmp_path: Pat
     want = (D_MAX - TAUT_M - 10.0) + 0.0 + (D_MAX - TAUT_M - 12.0)  # 15.8 m is taut
     assert total == pytest.approx([want] * 3)
     assert per[0] == pytest.approx({"base - antenna-1": 5.5, "antenna-2 - agent": 3.5})
+
+
+@pytest.mark.parametrize("los", [False, True])
+def test_with_los_a_link_through_a_wall_has_the_attenuated_limit(tmp_path: Path,
+                                                                  los: bool) -> None:
+    """A wall across antenna-1 - antenna-2 (7 m): with `--los` its range, and so its limit,
+    is los_factor x d_max = 8 m, so only 0.5 m of it is slack; without, 8.5 m."""
+    wall = [{"segment": [[13.5, -5.0], [13.5, 5.0]]}]
+    out = write(tmp_path / "run", (10.0, 7.0, 12.0), steps=3, obstacles=wall)
+    (out / "run.json").write_text(json.dumps({"options": {"los": los,
+                                                          "los_factor": 0.5}}))
+    run = read_run(out)
+    _, per = chain_slack(run)
+    through = (0.5 * D_MAX if los else D_MAX) - TAUT_M - 7.0
+    assert per[0]["antenna-1 - antenna-2"] == pytest.approx(through)
+    assert per[0]["base - antenna-1"] == pytest.approx(D_MAX - TAUT_M - 10.0)  # no wall
 
 
 def test_a_robot_standing_still_with_spare_chain_fails_check(tmp_path: Path) -> None:

@@ -14,7 +14,9 @@ Definitions (all from the merged log; nothing from the controller's tuning):
   `STILL_S`, before its last goal;
 - a link's *slack*: d_max of its tighter end, minus `TAUT_M`, minus its length, at least 0
   (a link within `TAUT_M` of d_max is taut: the controller holds links a little inside the
-  limit, and that is not spare length);
+  limit, and that is not spare length); in a `--los` run, a link whose line a wall crosses
+  has the range los_factor x r_max, so its limit is los_factor x d_max (less `TAUT_M`):
+  a link held short by the wall is not spare length either;
 - the chain's *slack*: the sum over the links of the chain in force at that sample, the
   agent link included;
 - a *wait with slack*: a maximal interval of waiting samples, judged outside fault windows,
@@ -32,7 +34,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from manet_mesh.analysis.series import chain_links, chain_rows, link_length
+from manet_mesh.analysis.series import chain_links, chain_rows, link_length, los_walls
+from manet_mesh.network.radio import line_cut
 from manet_mesh.runlog.reader import RunData
 
 SLACK_M = 3.0  # [m] chain slack above which a wait is "with spare chain"
@@ -74,6 +77,7 @@ def chain_slack(run: RunData) -> tuple[FloatArray, list[dict[str, float]]]:
     total = np.full(s, np.nan)
     per: list[dict[str, float]] = [{} for _ in range(s)]
     d_max = dict(zip(run.names, run.node_param("d_max"), strict=True))
+    segs, factor = los_walls(run)
     for chain, rows in chain_rows(run):
         pairs = chain_links(chain)
         if not pairs:
@@ -85,7 +89,14 @@ def chain_slack(run: RunData) -> tuple[FloatArray, list[dict[str, float]]]:
             if d is None:
                 ok[:] = False
                 continue
-            limit = min(d_max[a], d_max[b]) - TAUT_M
+            full = min(d_max[a], d_max[b])
+            limit = np.full(d.shape, full - TAUT_M)
+            if segs is not None:  # `--los`: a wall across the line cuts the range, and the
+                ia, ib = run.index(a), run.index(b)  # comfort limit scales with it
+                for k in np.nonzero(np.isfinite(d) & (d < full - TAUT_M))[0]:  # else no slack
+                    row = rows[k]
+                    if line_cut(run.pos[row, ia], run.pos[row, ib], segs):
+                        limit[k] = factor * full - TAUT_M
             slack = np.maximum(0.0, limit - d)
             ok &= np.isfinite(d)
             acc += np.where(np.isfinite(slack), slack, 0.0)
