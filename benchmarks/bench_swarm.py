@@ -6,7 +6,7 @@
 Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
   (process start-up excluded), open field, N antennas.
-- pose latency: wall time from a node's tx record (just after its put) to each receiver's
+- pose latency: wall time from a node's tx record (stamped just before its put) to each receiver's
   Zenoh callback (the rx record's `arrived` stamp) for the same (src, seq) in a real-time
   run, next to bare Zenoh processes of the same shape run right after it, which stamp at
   their callback too (benchmarks/bare_zenoh.py: the same process count, topology, cells,
@@ -150,7 +150,8 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
         opts = resolve({"clock": "realtime", "traffic": traffic})
         bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
                               topology=topology, period=sc.T, duration=min(duration, 20.0),
-                              phases=[step_phase(n.name, sc.T) for n in sc.nodes],
+                              phases=[step_phase(n.name, sc.T, [m.name for m in sc.nodes])
+                                      for n in sc.nodes],
                               size=round(statistics.mean(sizes)) if sizes else 150)
         b50, b99 = percentile(bare, 0.5), percentile(bare, 0.99)
         p50, p99 = percentile(lat, 0.5), percentile(lat, 0.99)

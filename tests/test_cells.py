@@ -124,7 +124,7 @@ def test_memory_bus_delivers_by_cell_addressee_and_role() -> None:
     near = bus.transport("antenna-1", grid=grid)
     far = bus.transport("antenna-2", grid=grid)
     base = bus.transport("base", grid=grid, every_pose=True)
-    agent = bus.transport("agent", grid=grid, pose_to_all=True)
+    agent = bus.transport("agent", grid=grid)
     for tr, pos in ((near, (5.0, 5.0)), (far, (45.0, 5.0)), (base, (0.0, 0.0)),
                     (agent, (14.0, 5.0))):
         tr.move(pos)
@@ -142,7 +142,9 @@ def test_memory_bus_delivers_by_cell_addressee_and_role() -> None:
     far.publish_pose(b"p")  # cell (4, 0): beyond antenna-1's block, not the base's poses
     assert heard(near) == [] and heard(agent) == []
     assert heard(base) == ["cell/4/0/pose/antenna-2"]
-    agent.publish_pose(b"p")
+    agent.publish_pose(b"p")  # on its way: where it can be heard, like anyone's
+    assert heard(near) == heard(base) == ["cell/1/0/pose/agent"] and heard(far) == []
+    agent.publish_pose(b"p", everyone=True)  # carrying done_at: it ends the run everywhere
     assert heard(near) == heard(far) == heard(base) == ["all/pose/agent"]
     near.publish_election(b"e", "agent")  # unicast: the addressee only
     assert heard(agent) == ["agent"] and heard(base) == [] and heard(far) == []
@@ -203,3 +205,48 @@ def test_the_election_over_neighbour_only_traffic(tmp_path: Path) -> None:
                        if e["kind"] == "out_of_range_summary")
         assert all(r["reason"] != "out of range" for r in _records(tmp_path, name, "rx"))
     assert counted > 0
+
+
+FAR_ANTENNA = """name = "far-antenna"
+seed = 5
+duration = 30.0
+T = 0.3
+linger = 1.5
+[defaults]
+r_max = 24.0
+d_max = 16.0
+d_min = 6.0
+v_max = 1.5
+[base]
+position = [0.0, 0.0]
+[antennas]
+count = 2
+init = "explicit"
+positions = [[10.0, 0.0], [300.0, 0.0]]
+[agent]
+kind = "robot"
+start = [20.0, 0.0]
+route = [{ goal = [22.0, 0.0] }]
+"""
+
+
+def test_a_node_that_never_hears_the_agent_still_ends_with_it(tmp_path: Path) -> None:
+    """The agent's poses go only to its cells until one carries its done_at, which goes to
+    every node: antenna-2, 300 m away in a cell no block of the agent's reaches, still
+    stops `linger` after the goal, with everyone else, not at the scenario's duration."""
+    path = tmp_path / "far.toml"
+    path.write_text(FAR_ANTENNA)
+    sc = load_scenario(path)
+    grid = traffic_grid(sc, resolve({"clock": "realtime", "traffic": "neighbours"}))
+    assert grid is not None
+    assert grid.cell_of((300.0, 0.0)) not in CellGrid.block(grid.cell_of((22.0, 0.0)))
+    out = tmp_path / "run"
+    sw = _run(sc, out, chain="supervisor", traffic="neighbours", tc=0.0, loss=0.0,
+              duration=30.0)
+    done = [e for e in read_node_log(out / "nodes" / "agent.mcap", []).events
+            if e["kind"] == "goal_reached"]
+    assert done, "the agent never reached its goal: the test proves nothing"
+    end = float(done[0]["t"]) + sc.linger
+    for name in sw.names:
+        last = _records(out, name, "state")[-1]["t"]
+        assert end - sc.T - 1e-9 <= last < end, (name, last, end)  # its last step before it

@@ -170,7 +170,8 @@ def test_the_outbox_never_numbers_into_the_next_start() -> None:
     from manet_mesh.wire import Bye
 
     sent: list[bytes] = []
-    tr = SimpleNamespace(publish=sent.append, publish_pose=sent.append)
+    tr = SimpleNamespace(publish=sent.append,
+                         publish_pose=lambda data, everyone=False: sent.append(data))
     log = SimpleNamespace(tx=lambda *a: None)
     box = Outbox(tr, log, start_number=2)  # type: ignore[arg-type]
     box.seq = (3 << START_SEQ_BITS) - 1  # the last number of start 2

@@ -156,7 +156,7 @@ def test_spread_phases_step_each_node_at_its_real_time_offset(two_walls: Scenari
     offsets = set()
     for name in ("base", "antenna-2", "agent"):
         states = _log(tmp_path, name, ["state"]).leaf("state")
-        phase = step_phase(name, two_walls.T)
+        phase = step_phase(name, two_walls.T, [n.name for n in two_walls.nodes])
         assert [s["t"] for s in states] == [k * two_walls.T + phase for k in range(len(states))]
         offsets.add(phase)
     assert len(offsets) == 3

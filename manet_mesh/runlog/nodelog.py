@@ -202,10 +202,13 @@ class NodeLogWriter:
         self._write(topic, "state", t, record)
         self._kind = kind
 
-    def tx(self, t: float, msg_type: str, seq: int, nbytes: int) -> None:
-        """A message this node published: its type, sequence number and encoded size [B]."""
+    def tx(self, t: float, msg_type: str, seq: int, nbytes: int,
+           wall: float | None = None) -> None:
+        """A message this node published: its type, sequence number and encoded size [B];
+        `wall`: when it was handed to the transport [s since epoch] (default: now)."""
         record = {"t": float(t), "type": str(msg_type), "seq": operator.index(seq),
-                  "bytes": operator.index(nbytes), "wall": time.time()}  # [s since epoch]
+                  "bytes": operator.index(nbytes),
+                  "wall": time.time() if wall is None else float(wall)}  # [s since epoch]
         self._write(schemas.node_topic(self.name, "tx"), "tx", t, record)
 
     def rx(

@@ -361,6 +361,8 @@ TX_SCHEMA: Final[dict[str, Any]] = {
         "type": {"type": "string", "minLength": 1, "description": "message type, e.g. pose"},
         "seq": {"type": "integer", "minimum": 0, "description": "sender's sequence number"},
         "bytes": {"type": "integer", "minimum": 0, "description": "encoded size [B]"},
+        "wall": {"type": "number", "description": "when it was handed to the transport, "
+                 "just before the put [wall s]"},
     },
     "additionalProperties": True,
 }

@@ -184,8 +184,8 @@ def subscriptions(keys: Keys, name: str, *, scoped: bool, every_pose: bool,
     old per-sender keys (lockstep, virtual time, outside clients), the agent's poses, the
     base's every pose, its own unicast election messages (with cells, or `unicast`: the
     lockstep clock sends every broadcast to everyone but a hop only to its addressee).  An
-    observer (the launcher's monitor) hears the broadcasts (commits), and every pose only
-    with `every_pose`."""
+    observer (the launcher's monitor) hears the broadcasts (commits) and the agent's poses,
+    and every pose only with `every_pose`."""
     p = keys.prefix
     subs = [f"{p}/msg/*", f"{p}/elect/*"]
     if scoped or every_pose or observer:
@@ -196,6 +196,8 @@ def subscriptions(keys: Keys, name: str, *, scoped: bool, every_pose: bool,
         subs.append(f"{p}/to/{name}/elect/*")
     if observer:
         subs.append(f"{p}/cell/*/*/elect/*")
+        if not every_pose:
+            subs.append(f"{p}/cell/*/*/pose/agent")
     return subs
 
 
@@ -223,7 +225,8 @@ class NodeTransport(Protocol):
 
     def publish(self, payload: bytes) -> None: ...  # a chain or a bye: to every node
 
-    def publish_pose(self, payload: bytes) -> None: ...  # to the nodes that could hear it
+    def publish_pose(self, payload: bytes, everyone: bool = False) -> None:
+        """To the nodes that could hear it; `everyone`: to every node whatever the cells."""
 
     def publish_election(self, payload: bytes, to: str | None = None) -> None: ...
 

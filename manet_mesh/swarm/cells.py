@@ -18,8 +18,12 @@ Why nothing the link model would deliver is lost (the invariant the tests check)
 - the link model never reaches beyond R (walls only shorten it), so the cells decide only
   what could never be delivered.
 Some processes must hear every pose whatever the range: the base judges the bridge (eq. 13)
-on everyone's latest pose, and everyone reads the agent's (its `done_at` ends the run): so
-the base listens to every cell's poses and the agent publishes its poses under `all/`.
+on everyone's latest pose, so it listens to every cell's poses.  Every node must read the
+agent's `done_at` (it ends the run everywhere), so a pose that carries it goes under `all/`.
+Before that the agent's poses go under its cell like anyone's: sent to all 50 processes of a
+large swarm every step, they woke every process on 2 cores at once and the last one took
+the message ~10 ms late (measured: the agent's poses then had a p50 of 10.7 ms, 7x the
+others', and made most of the latency's p99).
 
 Pure: no Zenoh, no clock; the Zenoh transport and the in-memory bus both use it.
 """

@@ -92,6 +92,8 @@ class Steppable(Protocol):
     def begin_step(self, t: float) -> None: ...
     def pump(self, until_wall: float, done: Callable[[], bool] | None = None) -> None: ...
     def send_pose(self, step: int, t: float) -> None: ...
+    def pose_of(self, step: int, t: float) -> Any: ...
+    def publish_pose(self, pose: Any) -> None: ...
     def take_poses(self, step: int) -> dict[str, Any]: ...
     def hear_step(self, step: int, poses: Mapping[str, Any]) -> None: ...
     def release(self, now: float) -> None: ...
@@ -106,10 +108,21 @@ class Steppable(Protocol):
     def die(self) -> None: ...
 
 
-def step_phase(name: str, T: float) -> float:
-    """The offset in [0, T) at which node `name` steps in real time (and in virtual time with
-    `--phases spread`) [s]: a hash of its name, so every run and both clocks agree."""
-    return (int(uuid.uuid5(uuid.NAMESPACE_DNS, name)) % 1000) / 1000 * T
+def step_phase(name: str, T: float, names: Sequence[str]) -> float:
+    """The offset in [0, T) at which node `name` of the run's `names` steps in real time (and
+    in virtual time with `--phases spread`) [s].
+
+    The nodes take the N slots kT/N in the order of a hash of their names: every run and
+    both clocks agree, neighbours along a chain are not in phase order (which would make one
+    direction's poses systematically fresh and the other's stale), and no two nodes step
+    at once.  On a real robot each node has its own CPU; here N share 2 cores, and nodes
+    stepping within a few ms of each other (the hash itself put 5 of 50 within 4 ms) delayed
+    each other's messages: their poses took 1.5-1.9 ms at the median against 0.9 ms.
+    """
+    if name not in names:
+        raise ValueError(f"step_phase: {name!r} is not one of the run's nodes")
+    order = sorted(set(names), key=lambda n: (uuid.uuid5(uuid.NAMESPACE_DNS, n).int, n))
+    return order.index(name) / len(order) * T
 
 
 class SelfKillError(Exception):
@@ -219,7 +232,7 @@ class RealtimeStepper:
         sc = proc.cfg.scenario
         self.T = sc.T  # [s]
         self.period = sc.T / proc.opts.speed  # [wall s]
-        self.phase = step_phase(proc.cfg.name, sc.T)
+        self.phase = step_phase(proc.cfg.name, sc.T, [n.name for n in sc.nodes])
         self.k = 0
         if proc.cfg.restart > 0:  # a restarted node steps from the current step, not from 0
             now = (proc.wall.time() - proc.cfg.t0_wall) * proc.opts.speed  # [sim s]
@@ -256,12 +269,20 @@ class RealtimeStepper:
             agent.done_at)
         if stop_now(done_at, t, proc.cfg.scenario.linger):
             return False
-        proc.send_pose(self.k, t)
+        # The pose of step k is the state at t, taken before the control moves the node, and
+        # sent last: after it the node sleeps, and the cores go to the Zenoh threads and the
+        # receivers it wakes.  Sent first, the node computed for ~0.6 ms right after the put
+        # (the election, the controller, the logs), taking one of the 2 cores while the
+        # message fanned out: measured, its receivers' callbacks came 0.4-0.5 ms later at
+        # the median.  The receivers lose nothing: t_send, and so the link model's delivery
+        # time, is t either way.
+        pose = proc.pose_of(self.k, t)
         proc.election_tick(t)
         if proc.is_base:
             proc.supervise_live(self.k, t)
         proc.control(self.k, t, late > self.period / 2)
         proc.log.maybe_flush(proc.wall.monotonic())
+        proc.publish_pose(pose)
         self.k += 1
         return True
 

@@ -81,7 +81,7 @@ class InMemorySwarm:
     def __enter__(self) -> InMemorySwarm:
         for name in self.names:
             tr = self.bus.transport(name, grid=traffic_grid(self.scenario, self.opts),
-                                    every_pose=name == "base", pose_to_all=name == "agent",
+                                    every_pose=name == "base",
                                     unicast=unicast_hops(self.opts))
             log = self._logs.enter_context(NodeLogWriter(
                 self.run_dir / "nodes" / f"{name}.mcap", name=name, run_id="mem",

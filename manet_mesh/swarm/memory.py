@@ -37,11 +37,10 @@ class MemoryBus:
 
     def transport(self, name: str, incarnation: str | None = None, *,
                   grid: CellGrid | None = None, every_pose: bool = False,
-                  pose_to_all: bool = False, unicast: bool = False) -> MemoryTransport:
-        """A member; `grid`, `every_pose`, `pose_to_all`, `unicast` as for the Zenoh
-        transport."""
+                  unicast: bool = False) -> MemoryTransport:
+        """A member; `grid`, `every_pose`, `unicast` as for the Zenoh transport."""
         tr = MemoryTransport(self, name, incarnation or stable_incarnation(name), grid=grid,
-                             every_pose=every_pose, pose_to_all=pose_to_all, unicast=unicast)
+                             every_pose=every_pose, unicast=unicast)
         with self.lock:
             existing = list(self.members.values())
             self.members[name] = tr
@@ -86,13 +85,13 @@ class MemoryBus:
 class MemoryTransport:
     def __init__(self, bus: MemoryBus, name: str, incarnation: str, *,
                  grid: CellGrid | None = None, every_pose: bool = False,
-                 pose_to_all: bool = False, unicast: bool = False) -> None:
+                 unicast: bool = False) -> None:
         self.bus, self.keys, self.name, self.incarnation = bus, bus.keys, name, incarnation
         self.unicast = unicast
         self.inbox: queue.Queue[Inbound] = queue.Queue()
         self.dropped = 0
         self.scope = Scope(grid) if grid is not None else None
-        self.every_pose, self.pose_to_all = every_pose, pose_to_all
+        self.every_pose = every_pose
 
     def hears(self, key: str) -> bool:
         """What the Zenoh transport's subscriptions (bus.subscriptions) would match."""
@@ -111,10 +110,10 @@ class MemoryTransport:
     def publish(self, payload: bytes) -> None:
         self.bus.deliver(Inbound("msg", self.keys.msg(self.name), payload), self.name)
 
-    def publish_pose(self, payload: bytes) -> None:
+    def publish_pose(self, payload: bytes, everyone: bool = False) -> None:
         if self.scope is None:
             key = self.keys.msg(self.name)
-        elif self.pose_to_all:
+        elif everyone:
             key = self.keys.everyone("pose", self.name)
         else:
             assert self.scope.cell is not None, "move() first"

@@ -12,6 +12,7 @@ numbers from k << START_SEQ_BITS (2**48 messages per start, 2**15 starts below t
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from typing import Protocol
 
@@ -22,7 +23,8 @@ from manet_mesh.wire import Bye, ChainMsg, Pose, encode
 
 
 class TxLog(Protocol):
-    def tx(self, t: float, msg_type: str, seq: int, nbytes: int) -> None: ...
+    def tx(self, t: float, msg_type: str, seq: int, nbytes: int,
+           wall: float | None = None) -> None: ...
 
 
 START_SEQ_BITS = 48
@@ -51,18 +53,22 @@ class Outbox:
         self._check()
         msg = replace(msg, seq=self.seq)
         data = encode(msg)
+        self.seq += 1
+        # logged first, so that nothing runs between the put and the node's next wait
+        self.log.tx(msg.t_send, type(msg).__name__.lower(), msg.seq, len(data), time.time())
         if isinstance(msg, Pose):
-            self.tr.publish_pose(data)
+            # A pose with the agent's done_at sets the run's end for every node (sim.stop_now),
+            # so it goes to all; before that the agent's poses go only where they can be heard.
+            self.tr.publish_pose(data, everyone=msg.done_at is not None)
         else:
             self.tr.publish(data)
-        self.log.tx(msg.t_send, type(msg).__name__.lower(), msg.seq, len(data))
-        self.seq += 1
         return msg
 
     def send_election(self, msg: ElectionMsg, now: float) -> None:
         self._check()
         data = encode_election(msg, self.seq, now)
-        self.tr.publish_election(data, msg.to)
-        self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data))
+        self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data),
+                    time.time())
         self.seq += 1
         self.election_sent += 1
+        self.tr.publish_election(data, msg.to)

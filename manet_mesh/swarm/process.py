@@ -540,10 +540,18 @@ class NodeProcess:
         if self.seen_all:
             self.supervise(step, t, others)
 
-    def send_pose(self, step: int, t: float) -> None:
+    def pose_of(self, step: int, t: float) -> Pose:
+        """This node's pose of `step` (its state at t [s]), numbered when sent."""
         nd = self.node
-        self.outbox.send(Pose(self.cfg.name, 0, t, step, nd.pos, nd.vel, nd.held, nd.done_at,
-                              self.tr.incarnation))
+        return Pose(self.cfg.name, 0, t, step, nd.pos, nd.vel, nd.held, nd.done_at,
+                    self.tr.incarnation)
+
+    def send_pose(self, step: int, t: float) -> None:
+        self.outbox.send(self.pose_of(step, t))
+
+    def publish_pose(self, pose: Pose) -> None:
+        """Send a pose taken earlier with pose_of (the real-time step sends it last)."""
+        self.outbox.send(pose)
 
     def election_tick(self, now: float) -> None:
         if self.election is not None:
@@ -746,7 +754,7 @@ def _main(cfg: NodeConfig) -> int:
                     connect=cfg.connect, express=cfg.options.clock == "virtual",
                     mode="peer" if cfg.options.topology != "router" else "client",
                     grid=traffic_grid(cfg.scenario, cfg.options), every_pose=cfg.name == "base",
-                    pose_to_all=cfg.name == "agent", secure=cfg.options.secure,
+                    secure=cfg.options.secure,
                     unicast=unicast_hops(cfg.options)) as tr):
         log.scenario(cfg.scenario.to_record())
         proc = NodeProcess(cfg, tr, log)

@@ -62,16 +62,14 @@ class Transport:
     def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str | None,
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
                  express: bool = False, mode: str = "peer", grid: CellGrid | None = None,
-                 every_pose: bool = False, pose_to_all: bool = False,
-                 observer: bool = False, secure: str | None = None,
+                 every_pose: bool = False, observer: bool = False, secure: str | None = None,
                  unicast: bool = False) -> None:
         """`express`: send each message at once, unbatched, and never drop it for congestion
         (virtual time: every window waits for every message it counts, so a message dropped
         by a congested queue, as happened beside CPU-bound processes, stalls the run).
         `grid`: neighbour-only traffic (cells.py); None: every message to every process.
         `every_pose`: hear every node's pose whatever the cells (the base, an observer);
-        `pose_to_all`: this node's poses go to every node (the agent's `done_at` ends the
-        run everywhere); `observer`: not a node, hears the broadcasts (bus.subscriptions).
+        `observer`: not a node, hears the broadcasts (bus.subscriptions).
         `secure`: --secure's certificate directory; the session presents `name`'s.
         `unicast`: without cells, a unicast election message still goes to its addressee
         only (lockstep: every node decoded every hop of every round, O(N^2) a round)."""
@@ -86,7 +84,6 @@ class Transport:
         self._keep: list[Any] = []
         self.scope = Scope(grid) if grid is not None else None
         self.every_pose = every_pose
-        self.pose_to_all = pose_to_all
         self.observer = observer
         self.unicast = unicast
         self._cell_subs: dict[Cell, Any] = {}
@@ -152,9 +149,10 @@ class Transport:
         self._session.put(self.keys.start(), payload)
 
     def _on_sample(self, sample: Any) -> None:
+        arrived = time.time()  # first, as bare Zenoh stamps [s since epoch]
         key = str(sample.key_expr)
         self._push(Inbound("elect" if self.keys.channel_of(key) == "elect" else "msg", key,
-                           sample.payload.to_bytes(), time.time()))
+                           sample.payload.to_bytes(), arrived))
 
     def _on_alive(self, sample: Any) -> None:
         gone = sample.kind == zenoh.SampleKind.DELETE
@@ -179,10 +177,10 @@ class Transport:
     def publish(self, payload: bytes) -> None:
         self._pub.put(payload)
 
-    def publish_pose(self, payload: bytes) -> None:
+    def publish_pose(self, payload: bytes, everyone: bool = False) -> None:
         if self.scope is None:
             self._pub.put(payload)
-        elif self.pose_to_all:
+        elif everyone:
             self._publisher(self.keys.everyone("pose", self.name)).put(payload)
         else:
             self._cell_publisher("pose").put(payload)

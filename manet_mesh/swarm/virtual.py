@@ -62,14 +62,14 @@ def canonical(keys: Any, items: Sequence[Inbound]) -> list[Inbound]:
     return sorted((i for i in items if i.kind in ("msg", "elect")), key=order)  # stable
 
 
-def node_phase(name: str, T: float, phases: str) -> float:
+def node_phase(name: str, T: float, phases: str, names: Sequence[str]) -> float:
     """A node's step offset [s]: 0 when aligned, its real-time one when spread."""
-    return 0.0 if phases == "aligned" else step_phase(name, T)
+    return 0.0 if phases == "aligned" else step_phase(name, T, names)
 
 
 def barrier_phases(names: Sequence[str], T: float, phases: str) -> list[tuple[float, int]]:
     """(offset [s], micro) of every node's control phase: the coordinator's barriers."""
-    return [(node_phase(n, T, phases), BASE_ACT if i == 0 else ACT)
+    return [(node_phase(n, T, phases, names), BASE_ACT if i == 0 else ACT)
             for i, n in enumerate(names)]
 
 
@@ -90,7 +90,8 @@ class VirtualAgenda:
         self.k = 0  # the step in progress or next [1]
         self.acting = False  # step k has published its pose; its control phase is next
         self.act_micro = BASE_ACT if proc.is_base else ACT
-        self.phase = node_phase(proc.cfg.name, sc.T, proc.opts.phases)  # [s]
+        self.phase = node_phase(proc.cfg.name, sc.T, proc.opts.phases,
+                                [n.name for n in sc.nodes])  # [s]
         self.lookahead = min_link_delay(proc.link)  # [s]
         self.prev: Key = (0.0, 0)  # the window before this one
         self.prev_t = 0.0  # its time [s]
