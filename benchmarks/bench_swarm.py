@@ -12,7 +12,10 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
   their callback too (benchmarks/bare_zenoh.py: the same process count, topology, cells,
   message size and rate), and the ratio; also to the receiver's rx record (its loop took
   it: + the inbound queue and the loop's pick-up), `pose_latency_loop_*`; also a bare
-  pub/sub between two idle processes.
+  pub/sub between two idle processes.  Both sides count the same window: bare Zenoh
+  drops each receiver's first 20 %, the swarm the sends of its first 20 % and of its last
+  second (nodes that ended close their logs beside those still sending); the swarm's
+  whole run is `pose_latency_all_*`.
 - JSON keys (--json): `realtime_missed_fraction_<P>`, `pose_latency_p50_ms_<P>`,
   `bare_latency_p50_ms_<P>`, `rss_mb_median_<P>` (P processes), `lockstep_<chain>_steps_per_s_<N>`
   (N antennas), ...
@@ -31,6 +34,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 from benchmarks.bare_zenoh import bare_latencies
@@ -80,6 +84,20 @@ def field_scenario(tmp: Path, n: int, duration: float, spacing: float = 9.0) -> 
 def percentile(xs: list[float], q: float) -> float:
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(q * len(xs)))]
+
+
+WARMUP = 0.2  # the share of a run's sends left out of its latency, as bare_zenoh's [1]
+WIND_DOWN = 1.0  # the last sends left out [wall s]
+
+
+def steady_window(sent_walls: Iterable[float]) -> tuple[float, float]:
+    """The wall span [s] whose sends count: after the first WARMUP of the span, and not in
+    its last WIND_DOWN."""
+    walls = list(sent_walls)
+    if not walls:
+        return (math.inf, -math.inf)
+    first, last = min(walls), max(walls)
+    return (first + WARMUP * (last - first), last - WIND_DOWN)
 
 
 def lockstep_rate(n: int, steps: int, chain: str, topology: str = "mesh") -> float:
@@ -143,9 +161,17 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                     tx[(log.name, r["seq"])] = r["wall"]
                     sizes.append(int(r["bytes"]))
             rx.extend((r["src"], r["seq"], r["wall"], r.get("arrived")) for r in log.leaf("rx"))
-        # to the receiver's Zenoh callback, as bare Zenoh measures; and to its loop's rx
-        lat = [(a - tx[(s, q)]) * 1e3 for s, q, _, a in rx if (s, q) in tx and a is not None]
-        lat_loop = [(w - tx[(s, q)]) * 1e3 for s, q, w, _ in rx if (s, q) in tx]
+        # to the receiver's Zenoh callback, as bare Zenoh measures; and to its loop's rx.
+        # Over the window bare Zenoh measures too: without the first 20 % (bare's warm-up)
+        # and without the last second, where nodes that ended close their logs beside the
+        # ones still sending; the whole run's figures are reported beside (`_all`).
+        lo, hi = steady_window(tx.values())
+        lat_all = [(a - tx[(s, q)]) * 1e3 for s, q, _, a in rx if (s, q) in tx
+                   and a is not None]
+        lat = [(a - tx[(s, q)]) * 1e3 for s, q, _, a in rx if (s, q) in tx
+               and a is not None and lo <= tx[(s, q)] <= hi]
+        lat_loop = [(w - tx[(s, q)]) * 1e3 for s, q, w, _ in rx if (s, q) in tx
+                    and lo <= tx[(s, q)] <= hi]
         # the baseline right after, same shape: processes, topology, cells, size, rate
         opts = resolve({"clock": "realtime", "traffic": traffic})
         bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
@@ -157,6 +183,8 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
         p50, p99 = percentile(lat, 0.5), percentile(lat, 0.99)
         return {"status": status, "missed_pct": 100.0 * missed / max(1, total),
                 "steps": total, "lat_p50_ms": p50, "lat_p99_ms": p99,
+                "lat_all_p50_ms": percentile(lat_all, 0.5),
+                "lat_all_p99_ms": percentile(lat_all, 0.99),
                 "loop_p50_ms": percentile(lat_loop, 0.5),
                 "loop_p99_ms": percentile(lat_loop, 0.99),
                 "bare_p50_ms": b50, "bare_p99_ms": b99, "ratio_p50": p50 / b50,
@@ -247,6 +275,8 @@ def main() -> None:
         figures[f"realtime_missed_fraction_{procs}"] = st["missed_pct"] / 100.0
         figures[f"pose_latency_p50_ms_{procs}"] = st["lat_p50_ms"]
         figures[f"pose_latency_p99_ms_{procs}"] = st["lat_p99_ms"]
+        figures[f"pose_latency_all_p50_ms_{procs}"] = st["lat_all_p50_ms"]
+        figures[f"pose_latency_all_p99_ms_{procs}"] = st["lat_all_p99_ms"]
         figures[f"pose_latency_loop_p50_ms_{procs}"] = st["loop_p50_ms"]
         figures[f"pose_latency_loop_p99_ms_{procs}"] = st["loop_p99_ms"]
         figures[f"bare_latency_p50_ms_{procs}"] = st["bare_p50_ms"]
@@ -254,7 +284,8 @@ def main() -> None:
         figures[f"rss_mb_median_{procs}"] = st["rss_mb_median"]
         print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
               f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
-              f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (bare Zenoh, same "
+              f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (the whole run: "
+              f"{st['lat_all_p50_ms']:.2f} / {st['lat_all_p99_ms']:.2f} ms; bare Zenoh, same "
               f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
               f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); to the node loop "
               f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
