@@ -4,6 +4,9 @@
 with the swarm's process count, topology (peer mesh through one listening hub, or clients of
 our router), message size and rate, and the same neighbour-only key pattern (each publishes
 under its cell and listens to the 3 x 3 block around it, on the swarm's cells and positions).
+Like the nodes, a process does not hear its own messages (`Locality.REMOTE`): before, they
+were a sixth of its samples at 12 processes (3,418 against 2,780, one run each) and the
+baseline's p50 was 0.93 ms against 0.77 without them.
 Each payload carries its send time; each process reports its one-way latencies [ms].
 Every process is in one process group, ended on every path.
 """
@@ -36,7 +39,8 @@ def on(s):
     with lock:
         lat.append((t - sent) * 1e3)
 with zenoh.open(c) as s:
-    subs = [s.declare_subscriber(k, on) for k in a["subscribe"]]
+    subs = [s.declare_subscriber(k, on, allowed_origin=zenoh.Locality.REMOTE)
+            for k in a["subscribe"]]
     pub = s.declare_publisher(a["publish"])
     pad = b"x" * max(0, a["size"] - 20)
     while time.time() < a["start"]:

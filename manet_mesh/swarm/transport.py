@@ -57,7 +57,12 @@ def zenoh_config(listen: str | None = "tcp/127.0.0.1:0", connect: list[str] | No
 
 
 class Transport:
-    """A node's Zenoh session: publish own messages, receive everyone's through a queue."""
+    """A node's Zenoh session: publish own messages, receive everyone's through a queue.
+
+    The node's own messages are not delivered back to it (`Locality.REMOTE`: a node drops
+    them unread, as the in-memory bus never delivers them): its cell subscriptions match its
+    own poses, and each one woke its callback thread and its loop right after the put, on
+    the cores its receivers needed."""
 
     def __init__(self, run_id: str, name: str, incarnation: str, *, listen: str | None,
                  connect: list[str], lease_ms: int = 2000, member: bool = True,
@@ -103,7 +108,8 @@ class Transport:
         for expr in subscriptions(self.keys, self.name, scoped=self.scope is not None,
                                   every_pose=self.every_pose, observer=self.observer,
                                   unicast=self.unicast):
-            self._keep.append(s.declare_subscriber(expr, self._on_sample))
+            self._keep.append(s.declare_subscriber(expr, self._on_sample,
+                                                   allowed_origin=zenoh.Locality.REMOTE))
         self._keep.append(s.declare_subscriber(self.keys.grant(), self._on_grant))
         self._keep.append(s.declare_subscriber(self.keys.start(), self._on_start))
         self._done_pub = s.declare_publisher(self.keys.done(self.name), express=True,
@@ -202,7 +208,8 @@ class Transport:
         add, drop = self.scope.move(pos)
         for cell in sorted(add):
             self._cell_subs[cell] = self._session.declare_subscriber(
-                cell_subscription(self.keys, cell, every_pose=self.every_pose), self._on_sample)
+                cell_subscription(self.keys, cell, every_pose=self.every_pose), self._on_sample,
+                allowed_origin=zenoh.Locality.REMOTE)
         for cell in drop:
             with contextlib.suppress(Exception):
                 self._cell_subs.pop(cell).undeclare()
