@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import time
 
@@ -52,3 +53,40 @@ def test_the_inbox_hands_election_items_first_each_kind_in_arrival_order() -> No
     got = [box.get_nowait().key for _ in range(box.qsize())]
     assert got == ["e1", "e2", "p1", "a1"]
     assert box.empty()
+
+
+def test_with_cells_poses_wait_quietly_and_everything_else_wakes_the_loop() -> None:
+    """Real time with cells: a pose goes to `quiet_poses` (the loop is not woken for it),
+    an election broadcast and a chain to the inbox; and a node does not hear itself."""
+    from manet_mesh.swarm.cells import CellGrid
+
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    grid = CellGrid(30.0)
+    with (Transport("q-run", "antenna-1", "i1", listen=hub, connect=[], grid=grid) as a,
+          Transport("q-run", "antenna-2", "i2", listen="tcp/127.0.0.1:0", connect=[hub],
+                    grid=grid) as b):
+        a.move((5.0, 5.0))
+        b.move((20.0, 5.0))
+        deadline = time.monotonic() + 20.0
+        while not b.quiet_poses and time.monotonic() < deadline:
+            a.publish_pose(b"pose")  # again until b's cell subscriptions have reached a
+            time.sleep(0.05)  # the publication rate of this probe, not synchronisation
+        assert b.quiet_poses, "no pose reached antenna-2's quiet inbox"
+        assert b.quiet_poses[0].arrived is not None
+        a.publish_election(b"elect")
+        a.publish(b"chain")
+        kinds: set[str] = set()
+        while {"elect", "msg"} - kinds and time.monotonic() < deadline:
+            with contextlib.suppress(queue.Empty):
+                item = b.inbox.get(timeout=max(0.0, deadline - time.monotonic()))
+                if item.kind in ("elect", "msg"):
+                    assert item.payload != b"pose", "a pose woke the loop"
+                    kinds.add(item.kind)
+        assert kinds == {"elect", "msg"}
+        assert not any(i.payload == b"pose" for i in a.quiet_poses), "a heard itself"
+        while True:
+            try:
+                item = a.inbox.get_nowait()
+            except queue.Empty:
+                break
+            assert item.kind not in ("msg", "elect"), f"a heard its own {item.payload!r}"

@@ -221,6 +221,9 @@ class NodeTransport(Protocol):
     name: str
     incarnation: str
     inbox: queue.Queue[Inbound]
+    # Real time with cells: the poses, kept without waking the loop (Transport._on_sample);
+    # the loop takes them before anything else it wakes for, and before every step.
+    quiet_poses: deque[Inbound]
     dropped: int  # inbound items lost because the loop fell behind [1]
 
     def publish(self, payload: bytes) -> None: ...  # a chain or a bye: to every node

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections import deque
 
 from manet_mesh.swarm.bus import (
     Inbound,
@@ -89,6 +90,8 @@ class MemoryTransport:
         self.bus, self.keys, self.name, self.incarnation = bus, bus.keys, name, incarnation
         self.unicast = unicast
         self.inbox: queue.Queue[Inbound] = queue.Queue()
+        # the bus hands poses over at once: its harness times every event itself
+        self.quiet_poses: deque[Inbound] = deque()
         self.dropped = 0
         self.scope = Scope(grid) if grid is not None else None
         self.every_pose = every_pose

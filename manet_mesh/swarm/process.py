@@ -176,6 +176,16 @@ class NodeProcess:
             return self.vnow
         return max(self.t, self.wall_sim())
 
+    def arrival_t(self, arrived: float | None) -> float:
+        """Real time: the sim time a message reached this process's callback, from its wall
+        stamp `arrived` [s since epoch] (the loop may take a pose up to a step later, see
+        Transport._on_sample; the delay between is the host's, not the middleware's).
+        Measured from now back, so a skewed wall clock (--skew) skews it as it does node_t.
+        Elsewhere, or unstamped: node_t()."""
+        if arrived is None or self.lockstep or self.virtual or self.cfg.await_start:
+            return self.node_t()
+        return self.node_t() - max(0.0, time.time() - arrived) * self.opts.speed
+
     def wall_sim(self) -> float:
         """Real time: the sim time the wall clock says it is [s] (0 while t0 is not yet
         announced: what happens before the start is stamped at the start)."""
@@ -394,7 +404,7 @@ class NodeProcess:
         if self.scoped and why == "out of range":
             self.out_of_range += 1
             return
-        self.log.rx(self.node_t(), pose.src, "pose", pose.seq, pose.t_send,
+        self.log.rx(self.arrival_t(arrived), pose.src, "pose", pose.seq, pose.t_send,
                     delay is not None, why, delay, arrived)
         if delay is None:
             return
@@ -433,8 +443,16 @@ class NodeProcess:
                                reason=f"elected ({how})")
         self.view = view
 
+    def take_quiet_poses(self) -> None:
+        """Real time with cells: handle the poses that came without waking the loop
+        (Transport._on_sample), in arrival order."""
+        quiet = self.tr.quiet_poses
+        while quiet:
+            self.handle(quiet.popleft())
+
     def drain(self) -> int:
         """Handle every item already in the inbox, without waiting; how many."""
+        self.take_quiet_poses()
         n = 0
         while True:
             try:
@@ -452,6 +470,13 @@ class NodeProcess:
         # arrives; the cap only bounds how stale the parent check is.
         between = self.election is not None and not self.lockstep
         wait_cap = 0.2  # [wall s]
+        try:
+            self._pump(until_wall, done, between, wait_cap)
+        finally:  # every way out: the step that follows sees every pose that came
+            self.take_quiet_poses()
+
+    def _pump(self, until_wall: float, done: Callable[[], bool] | None, between: bool,
+              wait_cap: float) -> None:
         while not self.stopping:
             if done is not None and done():
                 return
@@ -469,6 +494,7 @@ class NodeProcess:
                     return
                 self._check_parent()
                 continue
+            self.take_quiet_poses()  # first: what came before the item (as one queue would)
             self.handle(item)
             if not self.lockstep and done is None:
                 # real time: what arrived meanwhile in one go, then the election once (a
