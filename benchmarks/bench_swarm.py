@@ -10,8 +10,9 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
   Zenoh callback (the rx record's `arrived` stamp) for the same (src, seq) in a real-time
   run, next to bare Zenoh processes of the same shape run right after it, which stamp at
   their callback too (benchmarks/bare_zenoh.py: the same process count, topology, cells,
-  message size and rate), and the ratio; also to the receiver's rx record (its loop took
-  it: + the inbound queue and the loop's pick-up), `pose_latency_loop_*`; also a bare
+  message size and rate), and the ratio; also to the receiver's rx record's wall stamp
+  (its loop took it: with cells, when the loop next woke for anything else or for its step,
+  so about half a step), `pose_latency_loop_*`; also a bare
   pub/sub between two idle processes.  Both sides count the same window: bare Zenoh
   drops each receiver's first 20 %, the swarm the sends of its first 20 % and of its last
   second (nodes that ended close their logs beside those still sending); the swarm's

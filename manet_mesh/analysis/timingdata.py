@@ -152,7 +152,8 @@ def _realized(info: RunInfo, rx: dict[str, Any], middleware: float) -> float:
 
 
 def _middleware(info: RunInfo, rx: dict[str, Any]) -> float:
-    """Sim time from the sender's step to the receiver's pick-up [s]; 0 in virtual time,
+    """Sim time from the sender's step to the receipt (rx `t`: in real time its arrival at
+    the receiver's callback, in older logs the loop's pick-up) [s]; 0 in virtual time,
     where a message costs exactly its modelled delay."""
     if info.clock == "virtual":
         return 0.0
