@@ -112,7 +112,7 @@ def step_phase(name: str, T: float, names: Sequence[str]) -> float:
     """The offset in [0, T) at which node `name` of the run's `names` steps in real time (and
     in virtual time with `--phases spread`) [s].
 
-    The nodes take the N slots kT/N in the order of a hash of their names: every run and
+    The nodes take the N slots jT/N (j < N) in the order of a hash of their names: every run and
     both clocks agree, neighbours along a chain are not in phase order (which would make one
     direction's poses systematically fresh and the other's stale), and no two nodes step
     at once.  On a real robot each node has its own CPU; here N share 2 cores, and nodes
@@ -273,9 +273,10 @@ class RealtimeStepper:
         # sent last: after it the node sleeps, and the cores go to the Zenoh threads and the
         # receivers it wakes.  Sent first, the node computed for ~0.6 ms right after the put
         # (the election, the controller, the logs), taking one of the 2 cores while the
-        # message fanned out: measured, its receivers' callbacks came 0.4-0.5 ms later at
-        # the median.  The receivers lose nothing: t_send, and so the link model's delivery
-        # time, is t either way.
+        # message fanned out (benchmarks/busy_after_put.py: 1 ms of work after the put made
+        # the receivers' callbacks 0.5-0.65 ms later at the median; sending last took 0.4 ms
+        # off the swarm's median at 12 processes).  The receivers lose nothing: t_send, and
+        # so the link model's delivery time, is t either way.
         pose = proc.pose_of(self.k, t)
         proc.election_tick(t)
         if proc.is_base:

@@ -162,19 +162,18 @@ class Transport:
         A pose is used only at the next control step (and the link model's release time is
         t_send + delay, whenever the loop takes it), so the loop takes the poses when it
         wakes for anything else, first, and before every step.  Before, each of the ~8
-        poses a step woke the loop, with its election pass: measured at 50 processes, the
-        nodes' CPU fell by about a fifth without those wakes (the whole run, start-up
-        included), and the poses' median latency from 1.25 to 0.99 ms."""
+        poses a step woke the loop, with its election pass: measured at 50 processes with a
+        first version, the nodes' CPU fell by about a fifth without those wakes (the whole
+        run, start-up included), and the poses' median latency from 1.25 to 0.99 ms."""
         arrived = time.time()  # first, as bare Zenoh stamps [s since epoch]
         key = str(sample.key_expr)
-        channel = self.keys.channel_of(key)
         if self.scope is not None and self.keys.path_of(key) in QUIET_PATHS:
             if len(self.quiet_poses) >= QUEUE_CAPACITY:
                 self.dropped += 1
             else:
                 self.quiet_poses.append(Inbound("msg", key, sample.payload.to_bytes(), arrived))
             return
-        self._push(Inbound("elect" if channel == "elect" else "msg", key,
+        self._push(Inbound("elect" if self.keys.channel_of(key) == "elect" else "msg", key,
                            sample.payload.to_bytes(), arrived))
 
     def _on_alive(self, sample: Any) -> None:
