@@ -38,15 +38,8 @@ def first_seq(start_number: int) -> int:
 
 
 class Outbox:
-    def __init__(self, transport: NodeTransport, log: TxLog, *, start_number: int = 0,
-                 defer_log: bool = False) -> None:
-        """`defer_log` (real time): a send's tx record waits for `log_sent`, which the node
-        loop calls when it next wakes, so that nothing runs between the put and the loop's
-        wait (the message fans out on the cores the node would otherwise hold); the record
-        keeps the wall time stamped just before the put."""
+    def __init__(self, transport: NodeTransport, log: TxLog, *, start_number: int = 0) -> None:
         self.tr, self.log = transport, log
-        self.defer_log = defer_log
-        self._unlogged: list[tuple[float, str, int, int, float]] = []
         self.seq = first_seq(start_number)  # the number the next message gets [1]
         self._end = self.seq + (1 << START_SEQ_BITS)  # the next start's first number [1]
         self.election_sent = 0  # of them on the election channel [1]
@@ -61,34 +54,21 @@ class Outbox:
         msg = replace(msg, seq=self.seq)
         data = encode(msg)
         self.seq += 1
-        wall = time.time()  # [s since epoch] just before the put, as bare Zenoh stamps
+        # logged first, so that nothing runs between the put and the node's next wait
+        self.log.tx(msg.t_send, type(msg).__name__.lower(), msg.seq, len(data), time.time())
         if isinstance(msg, Pose):
             # A pose with the agent's done_at sets the run's end for every node (sim.stop_now),
             # so it goes to all; before that the agent's poses go only where they can be heard.
             self.tr.publish_pose(data, everyone=msg.done_at is not None)
         else:
             self.tr.publish(data)
-        self._sent(msg.t_send, type(msg).__name__.lower(), msg.seq, len(data), wall)
         return msg
 
     def send_election(self, msg: ElectionMsg, now: float) -> None:
         self._check()
         data = encode_election(msg, self.seq, now)
-        seq = self.seq
+        self.log.tx(now, "elect-" + type(msg).__name__.lower(), self.seq, len(data),
+                    time.time())
         self.seq += 1
         self.election_sent += 1
-        wall = time.time()  # [s since epoch]
         self.tr.publish_election(data, msg.to)
-        self._sent(now, "elect-" + type(msg).__name__.lower(), seq, len(data), wall)
-
-    def _sent(self, t: float, msg_type: str, seq: int, nbytes: int, wall: float) -> None:
-        if self.defer_log:
-            self._unlogged.append((t, msg_type, seq, nbytes, wall))
-        else:
-            self.log.tx(t, msg_type, seq, nbytes, wall)
-
-    def log_sent(self) -> None:
-        """Write the tx records `defer_log` kept, in the order sent."""
-        for rec in self._unlogged:
-            self.log.tx(*rec)
-        self._unlogged.clear()

@@ -134,8 +134,7 @@ class NodeProcess:
         # the base records the link faults' windows (nobody else carries them out: every
         # receiver's link model applies them by t_send), at their exact times
         self.link_events = link_boundaries(self.faults) if self.is_base else []
-        self.outbox = Outbox(transport, log, start_number=cfg.restart,
-                             defer_log=cfg.options.clock == "realtime")
+        self.outbox = Outbox(transport, log, start_number=cfg.restart)
         self.seq_filters: dict[str, SeqFilter] = {}  # by the path a message came on
         # well-formed lies (a raised seq, a jump across the field) stop here, before they
         # move a filter, `latest`, the bridge monitor or the election (wire/plausible.py)
@@ -474,7 +473,6 @@ class NodeProcess:
         try:
             self._pump(until_wall, done, between, wait_cap)
         finally:  # every way out: the step that follows sees every pose that came
-            self.outbox.log_sent()
             self.take_quiet_poses()
 
     def _pump(self, until_wall: float, done: Callable[[], bool] | None, between: bool,
@@ -492,12 +490,10 @@ class NodeProcess:
             try:
                 item = self.tr.inbox.get(timeout=max(0.0, wait))
             except queue.Empty:
-                self.outbox.log_sent()  # woken anyway (Outbox.defer_log)
                 if left <= 0:
                     return
                 self._check_parent()
                 continue
-            self.outbox.log_sent()  # woken anyway (Outbox.defer_log)
             self.take_quiet_poses()  # first: what came before the item (as one queue would)
             self.handle(item)
             if not self.lockstep and done is None:
@@ -744,7 +740,6 @@ class NodeProcess:
             self.log.event(self.node_t(), self.cfg.name, "inbox_overflow",
                            f"{self.tr.dropped} inbound items dropped: loop too slow",
                            count=self.tr.dropped)
-        self.outbox.log_sent()
 
 
 def main(cfg: NodeConfig) -> int:
