@@ -1,5 +1,5 @@
-"""The outbox's tx records: stamped just before the put; in real time written when the loop
-next wakes (Outbox.defer_log), in the order sent, none lost."""
+"""The outbox: one number per message, its tx record stamped just before the put, a pose
+with the agent's done_at to everyone."""
 
 from __future__ import annotations
 
@@ -38,28 +38,18 @@ def _pose(done_at: float | None = None) -> Pose:
     return Pose("agent", 0, 1.5, 5, (1.0, 2.0), (0.0, 0.5), False, done_at, "inc")
 
 
-def test_deferred_records_wait_for_log_sent_and_keep_the_stamp_before_each_put() -> None:
+def test_each_record_is_written_at_its_send_stamped_before_its_put() -> None:
     tr, log = _Transport(), _Log()
-    box = Outbox(tr, log, defer_log=True)  # type: ignore[arg-type]
+    box = Outbox(tr, log)  # type: ignore[arg-type]
     box.send(_pose())
     box.send_election(Token("agent", "base", 3, ("antenna-1",), ("antenna-1",), (5.0,), ()),
                       1.6)
+    assert len(log.records) == 2  # written at each send
     box.send(Bye("agent", 0, 1.7, "end"))
-    assert log.records == []  # nothing written between the puts and the loop's next wake
-    box.log_sent()
     assert [r[1] for r in log.records] == ["pose", "elect-token", "bye"]
     assert [r[2] for r in log.records] == [0, 1, 2]  # the numbers the messages carried
     for rec, (_, put_at) in zip(log.records, tr.puts, strict=True):
         assert rec[4] is not None and rec[4] <= put_at  # stamped before its put
-    box.log_sent()
-    assert len(log.records) == 3  # written once
-
-
-def test_without_deferral_each_record_is_written_at_its_send() -> None:
-    tr, log = _Transport(), _Log()
-    box = Outbox(tr, log)  # type: ignore[arg-type]
-    box.send(_pose())
-    assert len(log.records) == 1 and tr.puts[0][0] == "pose"
 
 
 def test_a_pose_with_done_at_goes_to_everyone() -> None:
