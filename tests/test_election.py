@@ -161,7 +161,8 @@ def test_next_due_at_the_base_follows_its_rounds() -> None:
     net.run(0.5)
     b = base_of(net)
     assert b.round is None and b.committed is not None
-    assert b.next_due() == pytest.approx(min(b._last_start + 1.0, b._gossip_due))
+    assert b.next_due() == pytest.approx(min(b._last_start + 1.0, b._repeat_due,
+                                            b._trickle.due()))
     assert b.next_due() > net.now  # nothing overdue between the ticks
 
 
@@ -361,7 +362,10 @@ def test_no_loss_static_rounds_equal_the_supervisor(chunk: int) -> None:
         rng = random.Random(seed)
         n = rng.randint(2, 9)
         pos = _geometry(rng, n)
-        p = params(n, period=1.0, fresh=0.3)
+        # a node that came into range after the flood hears the chain from a neighbour's
+        # Trickle repeat within gossip_period of being heard: 0.4 s leaves room for the
+        # agreement checked 0.95 s after each move
+        p = params(n, period=1.0, fresh=0.3, gossip_period=0.4)
         net = SimNet(p, pos, seed=seed, tick=0.1, detect=0.01)
         sup = Supervisor(np.full(n + 2, R))
         for k in range(4):
@@ -1011,7 +1015,8 @@ def test_a_decision_equal_to_the_chain_in_force_spends_its_epoch_only() -> None:
     out = base.on_message(rep, 1.1)
     assert _notes(out) == [("round_unchanged", "epoch 2: greedy chain of every antenna")]
     assert out.decision is None and base.committed == first and base.round is None
-    assert base.seen == 2 and base.next_due() == pytest.approx(2.0)  # the next period
+    assert base.seen == 2  # the next period, or the chain's repeat before it
+    assert base.next_due() == pytest.approx(min(2.0, base._trickle.due()))
 
 
 @pytest.mark.parametrize("why", ["stale", "beyond"])
@@ -1164,8 +1169,8 @@ def test_a_node_gossips_its_chain_under_its_own_name() -> None:
     c = Committed(1, ("antenna-1", "antenna-2"), "antenna-2", True, links=(18.0, 18.0))
     a1.on_message(c.to_message("base"), 0.0)
     out = a1.on_tick(0.1, pos["antenna-1"], table(pos, "antenna-1", 0.1), frozenset(pos))
-    assert out.messages == [c.to_message("antenna-1")]
-    assert a1.next_due() == pytest.approx(1.1)
+    assert out.messages == [c.to_message("antenna-1")]  # the flood's repeat
+    assert 0.6 <= a1.next_due() < 1.1  # Trickle's first point: in [I_min / 2, I_min)
 
 
 def test_the_agent_watches_its_link_to_the_antenna_the_chain_gave_it() -> None:

@@ -8,6 +8,11 @@ here (the invariants are listed in protocol.py):
   handled once per epoch and a duplicate only gets its Ack again, so loss and duplication
   change nothing but timing;
 - a Commit is adopted iff its epoch is above the committed one: idempotent, never backwards;
+- an adopted Commit is flooded at once and again after `resend`; from then on a node repeats
+  it on a Trickle timer (election/trickle.py): a Commit of its epoch heard counts as
+  consistent, an older one, a neighbour newly heard or a node that joined liveliness as
+  inconsistent; a node never leaves out its repeat while a neighbour heard fresh has not
+  been heard with the chain's epoch (`_confirmed`), so none is left without a repeater;
 - any message whose epoch is more than EPOCH_JUMP above `seen` is dropped as suspicious:
   the base raises epochs one round at a time, so only a forger (or a run of over a million
   rounds missed) jumps that far, and a forged huge epoch would otherwise be adopted by
@@ -47,6 +52,7 @@ from manet_mesh.election.messages import (
     Vec,
 )
 from manet_mesh.election.rtt import RttEstimator
+from manet_mesh.election.trickle import Trickle
 
 Reliable = Token | Probe | Report
 EPOCH_JUMP = 2**20  # [1] the furthest a message's epoch may be above the highest seen
@@ -82,7 +88,11 @@ class NodeCore:
         self._done: set[str] = set()  # hop keys handled in epoch `seen`
         self._pending: dict[str, _Pending] = {}  # unacknowledged hops of epoch `seen`
         self._unreachable: set[str] = set()  # Token hops of epoch `seen` that went unanswered
-        self._gossip_due = math.inf  # [s]
+        self._repeat_due = math.inf  # [s] the flood's one repeat of a newly adopted Commit
+        self._trickle = Trickle.for_node(name, params.gossip_period, params.gossip_doublings,
+                                         params.gossip_redundancy)
+        self._fresh_names: frozenset[str] = frozenset()  # heard within `fresh` at the last tick
+        self._confirmed: set[str] = set()  # nodes heard sending the committed epoch's Commit
         self._report_due = -math.inf  # [s]
         self._nonce = 0
         self._relayed: dict[str, int] = {}  # origin -> highest Stretched nonce relayed
@@ -97,6 +107,13 @@ class NodeCore:
         the names liveliness reports alive.  At the base, the antennas in `alive` are the
         next round's members ("complete" means all of them), so pass every live name.
         """
+        fresh = frozenset(n for n, h in neighbours.items()
+                          if now - h.t <= self.params.fresh and n != self.name)
+        came = (fresh - self._fresh_names) | (alive - self.view.alive)
+        if came:  # back in range, or restarted: it may have missed the chain
+            self._confirmed -= came
+            self._trickle.inconsistent(now)
+        self._fresh_names = fresh
         self.view = View(now, own_pos, neighbours, alive)
         out = Output()
         for key, p in list(self._pending.items()):
@@ -111,9 +128,13 @@ class NodeCore:
             p.tries += 1
             p.due = now + self.resend_after()
             out.messages.append(p.msg)
-        if self.committed is not None and now + 1e-9 >= self._gossip_due:
-            self._gossip_due = now + self.params.gossip_period
-            out.messages.append(self.committed.to_message(self.name))
+        if self.committed is not None:
+            if now + 1e-9 >= self._repeat_due:
+                self._repeat_due = math.inf
+                self._trickle.start(now)
+                out.messages.append(self.committed.to_message(self.name))
+            elif self._trickle.tick(now, needed=not fresh <= self._confirmed):
+                out.messages.append(self.committed.to_message(self.name))
         self._watch_link(now, out)
         self._tick_rounds(now, out)
         return out
@@ -134,8 +155,16 @@ class NodeCore:
         """
         due = min((p.due for p in self._pending.values()), default=math.inf)
         if self.committed is not None:
-            due = min(due, self._gossip_due)
+            due = min(due, self._repeat_due, self._trickle.due())
         return min(due, self._rounds_due())
+
+    def on_peer_restart(self, name: str, now: float) -> None:
+        """`name` came back as a new process (a new incarnation heard): it follows no chain
+        until told, and a restart quicker than `fresh` and liveliness's notice changes
+        nothing else this node sees, so repeat the chain within `gossip_period`."""
+        self._confirmed.discard(name)
+        if name in self._fresh_names:  # out of range, it is acted on once heard ("came")
+            self._trickle.inconsistent(now)
 
     def on_message(self, msg: Message, now: float) -> Output:
         """A received message (possibly late, duplicated, or meant for another node)."""
@@ -299,22 +328,35 @@ class NodeCore:
     # -- commits -----------------------------------------------------------------------------
     def _on_commit(self, msg: Commit, now: float, out: Output) -> None:
         if not self._newer_commit(msg.epoch):
-            return  # a duplicate, or older than what this node follows: idempotent
+            # a duplicate, or older than what this node follows: idempotent; for the Trickle
+            # timer, a neighbour that repeated the chain, or one that lags behind it
+            assert self.committed is not None
+            if msg.epoch == self.committed.epoch:
+                self._confirmed.add(msg.src)
+                self._trickle.consistent()
+            else:
+                self._confirmed.discard(msg.src)
+                self._trickle.inconsistent(now)
+            return
         if msg.epoch >= self.seen:
             self._advance(msg.epoch, now, out)  # its round is over
         self._adopt(Committed.of(msg), now, out)
+        self._confirmed.add(msg.src)
 
     def _newer_commit(self, epoch: int) -> bool:
         return self.committed is None or epoch > self.committed.epoch
 
     def _adopt(self, decision: Committed, now: float, out: Output) -> None:
         """Follow `decision` from now on and flood it: at once, again after `resend` (a lost
-        flood hop then costs a resend, not a gossip period), then every `gossip_period`."""
+        flood hop then costs a resend, not a gossip period), then on the Trickle timer from
+        `gossip_period` up."""
         self.committed = decision
         self._relayed.clear()  # Stretched reports are per chain
         out.decision = decision
         out.messages.append(decision.to_message(self.name))
-        self._gossip_due = now + self.params.resend
+        self._repeat_due = now + self.params.resend
+        self._trickle.stop()  # started by the repeat
+        self._confirmed.clear()  # of the previous epoch
 
     # -- stretched links (a trigger only) ------------------------------------------------------
     def _chain_pred(self) -> str | None:

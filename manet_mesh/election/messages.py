@@ -245,7 +245,12 @@ class ElectionParams:
     resend: float = 0.1  # an unacknowledged hop is sent again after this [s]
     max_resends: int = 15  # ... at most this many times [1]
     report_period: float = 0.5  # a member reports a stretched link at most this often [s]
-    gossip_period: float = 1.0  # every node repeats its latest commit this often [s]
+    # Every node repeats its latest commit on a Trickle timer (RFC 6206, election/trickle.py):
+    # intervals from gossip_period up to gossip_period * 2**gossip_doublings, a repeat left out
+    # when gossip_redundancy neighbours made theirs first in the interval.
+    gossip_period: float = 1.0  # the shortest interval, Trickle's I_min [s]
+    gossip_doublings: int = 2  # the longest is I_min * 2**this [1]
+    gossip_redundancy: int = 2  # Trickle's k [1]
     # Lengthen `resend` and `round_timeout` to the hop round trips measured from Acks
     # (election/rtt.py): real time, where the host adds delay the link model does not know.
     measured_timers: bool = False

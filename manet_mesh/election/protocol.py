@@ -26,8 +26,10 @@ A round of epoch e (docs/election.md has the sequence diagram):
 5. the agent's link is the chained antenna closest to it (step 4); a decision equal to the
    chain in force is not committed again (the epoch is spent, nothing changes), unless that
    chain was committed by a previous incarnation of the base;
-6. a Commit is flooded: every node adopting it broadcasts it once, and repeats its latest
-   every `gossip_period`.
+6. a Commit is flooded: every node adopting it broadcasts it at once and again after
+   `resend`, then repeats its latest on a Trickle timer (election/trickle.py, RFC 6206):
+   intervals from `gossip_period` doubling while its neighbourhood agrees, a repeat left
+   out when enough neighbours made theirs, back to `gossip_period` when one lags or is new.
 Rounds start every `period`, or sooner (not within `min_gap`) on a membership change, a
 stretched or broken link reported along the chain, or an abandoned round; a round not
 decided within `round_timeout` is abandoned and retried with a higher epoch.

@@ -5,7 +5,9 @@ Model, in sim seconds and metres:
   separates them, it is lost (`loss`) or the receiver is down; it arrives after
   delay + U[0, jitter] (so messages reorder) and is duplicated with probability `dup`;
 - knowledge: at every tick each node's neighbour table gets the true position of each node
-  whose disk it is in (same range, cuts, `pose_loss`), stamped with the tick time;
+  whose disk it is in (same range, cuts, `pose_loss`), stamped with the tick time; a node
+  whose table gets the first position of a restarted neighbour is told (`on_peer_restart`),
+  as a node process is by the new incarnation's liveliness token;
 - liveliness: a crashed node stays "alive" for `detect` seconds; during a suspicion window
   the base sees a live node as dead (a stalled peer);
 - storage: a PersistEpoch effect is durable `persist_delay` later, then acknowledged; a
@@ -150,6 +152,7 @@ class SimNet:
         self.nodes: dict[str, ElectionNode | None] = {
             n: factory(n, self.roles[n], params, 0) for n in self.names}
         self.down_at: dict[str, float] = {}
+        self.restarted_at: dict[str, float] = {}  # the latest restart of each node [s]
         self.tables: dict[str, dict[str, Heard]] = {n: {} for n in self.names}
         self.checker = checker or Checker(params)
         self.now, self._seq, self.events = 0.0, 0, 0
@@ -234,6 +237,12 @@ class SimNet:
                 if (math.hypot(pi[0] - pj[0], pi[1] - pj[1]) <= r[j]
                         and (pl == 0.0 or self.rng.random() >= pl)
                         and not (cuts and self.cut(i, j, t))):
+                    old = table.get(j)
+                    back = self.restarted_at.get(j)
+                    if back is not None and old is not None and old.t < back:
+                        node_i = self.nodes[i]  # the first pose of j's new incarnation
+                        assert node_i is not None
+                        node_i.on_peer_restart(j, t)
                     table[j] = Heard(pj, t)
         alive = self.alive(t)
         self.rng.shuffle(up)
@@ -334,6 +343,7 @@ class SimNet:
             self.nodes[name] = self.factory(name, self.roles[name], self.params,
                                             self.storage[name])
             self.down_at.pop(name, None)
+            self.restarted_at[name] = self.now
 
     # -- observations ------------------------------------------------------------------------
     def reachable(self, t: float) -> set[str]:

@@ -247,6 +247,10 @@ class ElectionPort:
         if now + 1e-9 >= self.node.next_due() or alive != self.tick_alive:
             self.tick(now, pos, known, alive)
 
+    def peer_restarted(self, name: str, now: float) -> None:
+        """A new incarnation of `name` joined: it follows no chain until told."""
+        self.node.on_peer_restart(name, max(now, self.ticked_t))
+
     def next_wake(self) -> float:
         """Real time: when `between` next has work, a delivery or a timer [sim s]."""
         if self.ticked_t == -math.inf:

@@ -317,9 +317,12 @@ class NodeProcess:
         if self.membership_frozen:
             return  # virtual time: the coordinator's grants say who lives, at which key
         if item.kind == "alive":
+            restarted = self.incarnations.get(name, inc) != inc
             self.live[name] = inc
             self._alive = None
             self.incarnations[name] = inc
+            if restarted and self.election is not None:
+                self.election.peer_restarted(name, self.node_t())
         elif self.live.get(name) == inc:
             self.lose(name)
 
