@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import random
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -243,3 +244,24 @@ def test_a_neighbour_never_heard_with_the_chain_keeps_the_repeats_at_i_min() -> 
         sent += [now for m in out.messages if isinstance(m, Commit)]
     assert a1._trickle.interval == 1.0
     assert len(sent) >= 18
+
+
+def test_a_node_process_tells_its_election_of_a_new_incarnation(tmp_path: Path) -> None:
+    """The node process's side of `on_peer_restart`: the liveliness token of a second
+    incarnation of a name is a restart; the first token of a name and a repeat are not."""
+    from manet_mesh.scenario import load_scenario
+    from manet_mesh.swarm.bus import Inbound
+    from manet_mesh.swarm.inmemory import InMemorySwarm
+
+    with InMemorySwarm(load_scenario("two-walls"), tmp_path,
+                       {"clock": "lockstep", "chain": "election"}) as sw:
+        proc = sw.procs["antenna-1"]
+        assert proc.election is not None
+        told: list[str] = []
+        proc.election.node.on_peer_restart = (  # type: ignore[method-assign]
+            lambda name, now: told.append(name))
+        keys = proc.tr.keys
+        for inc in ("first", "first", "second"):
+            proc.handle(Inbound("alive", keys.alive("antenna-2", inc), b""))
+        proc.handle(Inbound("alive", keys.alive("antenna-3", "only"), b""))
+    assert told == ["antenna-2"]
