@@ -1,7 +1,15 @@
 """The swarm as processes: lockstep rate, pose latency vs bare Zenoh, RSS, real-time capacity.
 
-    python -m benchmarks.bench_swarm [--sizes 7,10,20,50] [--rt-sizes 10,20,30,40]
-        [--topology mesh|router] [--traffic neighbours|everyone] [--spacing M]
+    python -m benchmarks.bench_swarm [--json PATH] [--sizes 7,10,20,50]
+        [--rt-sizes 10,48,98:60] [--topology auto|mesh|router]
+        [--traffic neighbours|everyone] [--spacing M]
+
+With no flag it measures every figure of issue 13's done-when in one run (about 6 minutes
+on the 2-core development machine): lockstep rates at 7-50 antennas, real time at 12, 50 and
+100 processes (the last for 60 s of sim time: `N:D` gives size N its own duration D [sim s]),
+pose latency against bare Zenoh at each, RSS, and from launch to sim t = 0 for each size and
+for two-walls.  `--topology auto` is the launcher's rule (a router above 30 nodes), resolved
+per size, for the swarm and its bare-Zenoh baseline alike.
 
 Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
@@ -21,7 +29,12 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
   `bare_latency_p50_ms_<P>`, `rss_mb_median_<P>` (P processes), `lockstep_<chain>_steps_per_s_<N>`
   (N antennas), ...
 - RSS: VmRSS of every node process, read from /proc mid-run.
-- real-time capacity: fraction of missed deadlines (a step started > T/2 late) at T = 0.3 s.
+- start: wall time from the call of `run_launch` to the agreed sim t = 0, when every node
+  takes its first real-time step (`start_to_t0_s_<P>`; `start_to_t0_s_two_walls` from a
+  short real-time run of two-walls).
+- real-time capacity: fraction of missed deadlines (a step started > T/2 late) at T = 0.3 s,
+  and whether the bridge held at every sample (`manet-mesh check`'s "bridge (eq. 13)",
+  `realtime_bridge_held_<P>`: 1 or 0).
 """
 
 from __future__ import annotations
@@ -40,10 +53,13 @@ from pathlib import Path
 
 from benchmarks.bare_zenoh import bare_latencies
 from benchmarks.figures import write_json
+from manet_mesh.analysis.check import check_run
 from manet_mesh.initial import initial_positions
+from manet_mesh.runlog.merge import merge_run
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
 from manet_mesh.swarm.clocks import step_phase
+from manet_mesh.swarm.hosts import AUTO_ROUTER_NODES
 from manet_mesh.swarm.launcher import run_launch
 from manet_mesh.swarm.options import resolve
 from manet_mesh.swarm.plan import plan_launch, traffic_grid
@@ -101,6 +117,42 @@ def steady_window(sent_walls: Iterable[float]) -> tuple[float, float]:
     return (first + WARMUP * (last - first), last - WIND_DOWN)
 
 
+def concrete_topology(topology: str, nodes: int) -> str:
+    """`auto` as the launcher resolves it for `nodes` processes (hosts.py); else itself."""
+    if topology == "auto":
+        return "router" if nodes > AUTO_ROUTER_NODES else "mesh"
+    return topology
+
+
+def parse_sizes(text: str, duration: float) -> list[tuple[int, float]]:
+    """`--rt-sizes`: "10,48,98:60" -> [(10, duration), (48, duration), (98, 60.0)]."""
+    out: list[tuple[int, float]] = []
+    for item in (x.strip() for x in text.split(",")):
+        if not item:
+            continue
+        size, colon, own = item.partition(":")
+        try:
+            n, d = int(size), float(own) if colon else duration
+        except ValueError:
+            raise SystemExit(f"--rt-sizes: {item!r} is not N or N:DURATION") from None
+        if n < 1 or not d > 0:
+            raise SystemExit(f"--rt-sizes: {item!r}: N >= 1 antennas and DURATION > 0 [s]")
+        out.append((n, d))
+    return out
+
+
+def start_to_t0(scenario: str, duration: float) -> float:
+    """Wall time [s] from the call of run_launch to sim t = 0 of a short real-time run."""
+    with tempfile.TemporaryDirectory() as d:
+        plan = plan_launch(load_scenario(scenario), {"clock": "realtime", "duration": duration,
+                                                     "progress": "none"})
+        called = time.time()
+        status, la = run_launch(plan, Path(d) / "run")
+        if status != 0:
+            raise RuntimeError(f"real-time run of {scenario} failed (status {status})")
+        return la.t0_wall - called
+
+
 def lockstep_rate(n: int, steps: int, chain: str, topology: str = "mesh") -> float:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -144,10 +196,13 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
 
         th = threading.Thread(target=sample_rss, daemon=True)
         th.start()
-        status, _ = run_launch(plan_launch(sc, {"clock": "realtime", "chain": chain,
-                                                "topology": topology, "traffic": traffic,
-                                                "progress": "none"}), tmp / "run")
+        plan = plan_launch(sc, {"clock": "realtime", "chain": chain, "topology": topology,
+                                "traffic": traffic, "progress": "none"})
+        called = time.time()
+        status, la = run_launch(plan, tmp / "run")
         th.join(timeout=5)
+        merge_run(tmp / "run")  # as `launch` does, into run.mcap, which the checker reads
+        bridge = next(c for c in check_run(tmp / "run").checks if c.name == "bridge (eq. 13)")
         missed = total = 0
         sizes: list[int] = []
         tx: dict[tuple[str, int], float] = {}
@@ -190,7 +245,8 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                 "loop_p99_ms": percentile(lat_loop, 0.99),
                 "bare_p50_ms": b50, "bare_p99_ms": b99, "ratio_p50": p50 / b50,
                 "ratio_p99": p99 / b99,
-                "rss_mb_median": statistics.median(rss) if rss else math.nan}
+                "rss_mb_median": statistics.median(rss) if rss else math.nan,
+                "start_to_t0_s": la.t0_wall - called, "bridge_held": float(bridge.passed)}
 
 
 BARE_SUB = """
@@ -237,19 +293,24 @@ def bare_zenoh_latency(count: int = 200, rate: float = 10.0) -> tuple[float, flo
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="7,10,20,50")
-    ap.add_argument("--rt-sizes", default="10,20,30,40")
+    ap.add_argument("--rt-sizes", default="10,48,98:60",
+                    help="real-time runs, antennas per run; N:D runs size N for D sim s")
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--rt-duration", type=float, default=20.0)
     ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
                     help="chain owner of the runs (the launcher's default: election)")
-    ap.add_argument("--topology", choices=("mesh", "router"), default="mesh",
-                    help="Zenoh topology of the runs")
+    ap.add_argument("--topology", choices=("auto", "mesh", "router"), default="auto",
+                    help="Zenoh topology of the runs (auto: the launcher's rule, per size)")
     ap.add_argument("--traffic", choices=("neighbours", "everyone"), default="neighbours",
                     help="real time: neighbour-only traffic or full fan-out")
-    ap.add_argument("--spacing", type=float, default=9.0,
-                    help="distance between neighbouring antennas of the line [m]")
+    ap.add_argument("--spacing", type=float, default=14.0,
+                    help="real time: distance between neighbouring antennas of the line [m] "
+                    "(14: each hears only its chain neighbours, inside the comfort zone)")
+    ap.add_argument("--start-scenario", default="two-walls",
+                    help="the scenario whose launch-to-t0 is measured ('' for none)")
     ap.add_argument("--json", metavar="PATH", help="also write the figures here")
     a = ap.parse_args()
     figures: dict[str, float | int | str] = {"chain": a.chain, "topology": a.topology,
@@ -257,7 +318,7 @@ def main() -> None:
     print(f"chain owner: {a.chain}", flush=True)
     for n in (int(x) for x in a.sizes.split(",") if x):
         try:
-            rate = lockstep_rate(n, a.steps, a.chain, a.topology)
+            rate = lockstep_rate(n, a.steps, a.chain, concrete_topology(a.topology, n + 2))
         except RuntimeError as exc:  # a failed size is a result too: report it, go on
             print(f"lockstep  {n:3d} antennas: FAILED: {exc}", flush=True)
             figures[f"lockstep_{a.chain}_steps_per_s_{n}"] = float("nan")
@@ -268,8 +329,13 @@ def main() -> None:
     print(f"bare zenoh pub/sub, 2 processes: one-way p50 {p50:.2f} ms  p99 {p99:.2f} ms",
           flush=True)
     figures["bare_zenoh_p50_ms"], figures["bare_zenoh_p99_ms"] = p50, p99
-    for n in (int(x) for x in a.rt_sizes.split(",") if x):
-        st = realtime_stats(n, a.rt_duration, a.chain, a.topology, a.traffic, a.spacing)
+    if a.start_scenario:
+        start = start_to_t0(a.start_scenario, 3.0)
+        figures[f"start_to_t0_s_{a.start_scenario.replace('-', '_')}"] = start
+        print(f"start      {a.start_scenario}: sim t = 0 {start:.1f} s after launch", flush=True)
+    for n, duration in parse_sizes(a.rt_sizes, a.rt_duration):
+        topology = concrete_topology(a.topology, n + 2)
+        st = realtime_stats(n, duration, a.chain, topology, a.traffic, a.spacing)
         for key, value in st.items():
             figures[f"realtime_{key}_{n + 2}"] = value  # n + 2 processes
         procs = n + 2
@@ -283,7 +349,12 @@ def main() -> None:
         figures[f"bare_latency_p50_ms_{procs}"] = st["bare_p50_ms"]
         figures[f"bare_latency_p99_ms_{procs}"] = st["bare_p99_ms"]
         figures[f"rss_mb_median_{procs}"] = st["rss_mb_median"]
-        print(f"realtime  {n:3d} antennas ({n + 2} processes): missed deadlines "
+        figures[f"start_to_t0_s_{procs}"] = st["start_to_t0_s"]
+        figures[f"realtime_duration_s_{procs}"] = duration
+        figures[f"topology_{procs}"] = topology
+        print(f"realtime  {n:3d} antennas ({n + 2} processes, {topology}, {duration:g} s): "
+              f"sim t = 0 {st['start_to_t0_s']:.1f} s after launch; bridge "
+              f"{'held' if st['bridge_held'] else 'BROKEN'}; missed deadlines "
               f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
               f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (the whole run: "
               f"{st['lat_all_p50_ms']:.2f} / {st['lat_all_p99_ms']:.2f} ms; bare Zenoh, same "
