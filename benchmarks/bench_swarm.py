@@ -4,12 +4,16 @@
         [--rt-sizes 10,48,98:60] [--topology auto|mesh|router]
         [--traffic neighbours|everyone] [--spacing M]
 
-With no flag it measures every figure of issue 13's done-when in one run (about 6 minutes
-on the 2-core development machine): lockstep rates at 7-50 antennas, real time at 12, 50 and
-100 processes (the last for 60 s of sim time: `N:D` gives size N its own duration D [sim s]),
-pose latency against bare Zenoh at each, RSS, and from launch to sim t = 0 for each size and
-for two-walls.  `--topology auto` is the launcher's rule (a router above 30 nodes), resolved
-per size, for the swarm and its bare-Zenoh baseline alike.
+With no flag it measures every figure of issue 13's done-when in one run (about 10 minutes
+on the 2-core development machine): lockstep rates at 7-50 antennas, real time at 12 and 50
+processes three times each and at 100 processes once for 60 s of sim time (`N[:D][xK]`: size
+N for D sim s, K runs), pose latency against bare Zenoh at each, RSS, the bridge, and from
+launch to sim t = 0 for each size and for two-walls.  A size run K times reports the median
+of its runs' figures (each run's ratio is to its own baseline, run right after it) and the
+worst of its missed deadlines, bridge and start; `..._run<i>` keys keep each run's ratios.
+One run's p99 ratio moves by a third from run to run, the baseline's own p99 as much.
+`--topology auto` is the launcher's rule (a router above 30 nodes), resolved per size, for
+the swarm and its bare-Zenoh baseline alike.
 
 Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
@@ -48,7 +52,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from benchmarks.bare_zenoh import bare_latencies
@@ -124,21 +128,38 @@ def concrete_topology(topology: str, nodes: int) -> str:
     return topology
 
 
-def parse_sizes(text: str, duration: float) -> list[tuple[int, float]]:
-    """`--rt-sizes`: "10,48,98:60" -> [(10, duration), (48, duration), (98, 60.0)]."""
-    out: list[tuple[int, float]] = []
+def parse_sizes(text: str, duration: float) -> list[tuple[int, float, int]]:
+    """`--rt-sizes` items N[:DURATION][xRUNS]: "10x3,98:60" -> [(10, duration, 3),
+    (98, 60.0, 1)]."""
+    out: list[tuple[int, float, int]] = []
     for item in (x.strip() for x in text.split(",")):
         if not item:
             continue
-        size, colon, own = item.partition(":")
+        head, x, runs = item.partition("x")
+        size, colon, own = head.partition(":")
         try:
             n, d = int(size), float(own) if colon else duration
+            k = int(runs) if x else 1
         except ValueError:
-            raise SystemExit(f"--rt-sizes: {item!r} is not N or N:DURATION") from None
-        if n < 1 or not d > 0:
-            raise SystemExit(f"--rt-sizes: {item!r}: N >= 1 antennas and DURATION > 0 [s]")
-        out.append((n, d))
+            raise SystemExit(f"--rt-sizes: {item!r} is not N[:DURATION][xRUNS]") from None
+        if n < 1 or not d > 0 or k < 1:
+            raise SystemExit(f"--rt-sizes: {item!r}: N >= 1 antennas, DURATION > 0 [s], "
+                             "RUNS >= 1")
+        out.append((n, d, k))
     return out
+
+
+# how runs of one size combine; every other figure: their median
+WORST: dict[str, Callable[[list[float]], float]] = {
+    "missed_pct": max, "status": max, "start_to_t0_s": max, "bridge_held": min, "steps": sum}
+
+
+def combine(runs: list[dict[str, float]]) -> dict[str, float]:
+    """One size's runs as one: the worst of each pass/fail figure, the total of steps, the
+    median of every other (the ratios: the median of each run's ratio to its own bare
+    Zenoh, so every ratio pairs a swarm with the baseline run right after it)."""
+    return {key: float(WORST.get(key, statistics.median)([r[key] for r in runs]))
+            for key in runs[0]}
 
 
 def start_to_t0(scenario: str, duration: float) -> float:
@@ -296,8 +317,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="7,10,20,50")
-    ap.add_argument("--rt-sizes", default="10,48,98:60",
-                    help="real-time runs, antennas per run; N:D runs size N for D sim s")
+    ap.add_argument("--rt-sizes", default="10x3,48x3,98:60",
+                    help="real-time runs, antennas per run: N[:D][xK] runs size N for D sim "
+                    "s, K times (each with its own bare-Zenoh baseline)")
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--rt-duration", type=float, default=20.0)
     ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
@@ -333,12 +355,19 @@ def main() -> None:
         start = start_to_t0(a.start_scenario, 3.0)
         figures[f"start_to_t0_s_{a.start_scenario.replace('-', '_')}"] = start
         print(f"start      {a.start_scenario}: sim t = 0 {start:.1f} s after launch", flush=True)
-    for n, duration in parse_sizes(a.rt_sizes, a.rt_duration):
+    for n, duration, repeats in parse_sizes(a.rt_sizes, a.rt_duration):
         topology = concrete_topology(a.topology, n + 2)
-        st = realtime_stats(n, duration, a.chain, topology, a.traffic, a.spacing)
-        for key, value in st.items():
-            figures[f"realtime_{key}_{n + 2}"] = value  # n + 2 processes
         procs = n + 2
+        runs = []
+        for i in range(repeats):
+            run = realtime_stats(n, duration, a.chain, topology, a.traffic, a.spacing)
+            print_run(n, topology, duration, run)
+            runs.append(run)
+            for key in ("ratio_p50", "ratio_p99", "missed_pct"):
+                figures[f"realtime_{key}_{procs}_run{i + 1}"] = run[key]
+        st = combine(runs)
+        for key, value in st.items():
+            figures[f"realtime_{key}_{procs}"] = value  # n + 2 processes
         figures[f"realtime_missed_fraction_{procs}"] = st["missed_pct"] / 100.0
         figures[f"pose_latency_p50_ms_{procs}"] = st["lat_p50_ms"]
         figures[f"pose_latency_p99_ms_{procs}"] = st["lat_p99_ms"]
@@ -352,17 +381,30 @@ def main() -> None:
         figures[f"start_to_t0_s_{procs}"] = st["start_to_t0_s"]
         figures[f"realtime_duration_s_{procs}"] = duration
         figures[f"topology_{procs}"] = topology
-        print(f"realtime  {n:3d} antennas ({n + 2} processes, {topology}, {duration:g} s): "
-              f"sim t = 0 {st['start_to_t0_s']:.1f} s after launch; bridge "
-              f"{'held' if st['bridge_held'] else 'BROKEN'}; missed deadlines "
-              f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
-              f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (the whole run: "
-              f"{st['lat_all_p50_ms']:.2f} / {st['lat_all_p99_ms']:.2f} ms; bare Zenoh, same "
-              f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
-              f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); to the node loop "
-              f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
-              f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
+        figures[f"realtime_runs_{procs}"] = repeats
+        if repeats > 1:
+            r50 = [r["ratio_p50"] for r in runs]
+            r99 = [r["ratio_p99"] for r in runs]
+            print(f"realtime  {procs} processes, {repeats} runs: ratio to bare Zenoh p50 "
+                  f"median {st['ratio_p50']:.2f} ({min(r50):.2f}-{max(r50):.2f}), p99 median "
+                  f"{st['ratio_p99']:.2f} ({min(r99):.2f}-{max(r99):.2f}); worst missed "
+                  f"{st['missed_pct']:.2f}%; bridge "
+                  f"{'held in every run' if st['bridge_held'] else 'BROKEN in a run'}",
+                  flush=True)
     write_json(a.json, figures)
+
+
+def print_run(n: int, topology: str, duration: float, st: dict[str, float]) -> None:
+    print(f"realtime  {n:3d} antennas ({n + 2} processes, {topology}, {duration:g} s): "
+          f"sim t = 0 {st['start_to_t0_s']:.1f} s after launch; bridge "
+          f"{'held' if st['bridge_held'] else 'BROKEN'}; missed deadlines "
+          f"{st['missed_pct']:5.2f}% of {st['steps']:.0f} steps; pose latency p50 "
+          f"{st['lat_p50_ms']:.2f} ms p99 {st['lat_p99_ms']:.2f} ms (the whole run: "
+          f"{st['lat_all_p50_ms']:.2f} / {st['lat_all_p99_ms']:.2f} ms; bare Zenoh, same "
+          f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
+          f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); to the node loop "
+          f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
+          f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
 
 
 if __name__ == "__main__":
