@@ -1,11 +1,11 @@
 """The swarm as processes: lockstep rate, pose latency vs bare Zenoh, RSS, real-time capacity.
 
     python -m benchmarks.bench_swarm [--json PATH] [--sizes 7,10,20,50]
-        [--rt-sizes 10,48,98:60] [--topology auto|mesh|router]
+        [--rt-sizes 10x3,48x3,98:60] [--topology auto|mesh|router]
         [--traffic neighbours|everyone] [--spacing M]
 
-With no flag it measures every figure of issue 13's done-when in one run (about 10 minutes
-on the 2-core development machine): lockstep rates at 7-50 antennas, real time at 12 and 50
+With no flag it measures every figure of issue 13's done-when in one run (7.3 minutes on
+the 2-core machine of 2026-12-24): lockstep rates at 7-50 antennas, real time at 12 and 50
 processes three times each and at 100 processes once for 60 s of sim time (`N[:D][xK]`: size
 N for D sim s, K runs), pose latency against bare Zenoh at each, RSS, the bridge, and from
 launch to sim t = 0 for each size and for two-walls.  A size run K times reports the median
