@@ -54,6 +54,7 @@ MAX_LOGGED_REJECTS = 1000  # malformed_message events logged per node; all are c
 STARTUP_REASK = 3.0  # ask the mesh for live tokens again this often while waiting [wall s]
 REJOIN_WAIT = 10.0  # a restarted node waits at most this long to hear the mesh [wall s]
 DRAIN_BATCH = 256  # real time: items handled at one wake before the loop looks again [1]
+CHAIN_REPEAT = 1.0  # real-time supervisor: an unchanged chain is sent again this often [sim s]
 
 
 @dataclass(frozen=True)
@@ -157,6 +158,9 @@ class NodeProcess:
             self.sup = Supervisor(np.array([n.r_max for n in sc.nodes]),
                                   margin=2.0 * max(n.v_max for n in sc.nodes) * sc.T)
             self.connected = True
+            # real time: the chain last sent, when it was first and last sent [sim s]
+            self._chain_sent: tuple[ChainView, float, float] | None = None
+            self._chain_owed = False  # a node joined the mesh since: send the chain again
         self.duration = self.opts.duration if self.opts.duration is not None else sc.duration
         self.election = (ElectionPort(
             name=cfg.name, kind=self.node.kind, names=self.names, scenario=sc,
@@ -318,6 +322,8 @@ class NodeProcess:
             return  # virtual time: the coordinator's grants say who lives, at which key
         if item.kind == "alive":
             restarted = self.incarnations.get(name, inc) != inc
+            if self.is_base and self.live.get(name) != inc:
+                self._chain_owed = True  # a newcomer (or a restart) waits for a chain
             self.live[name] = inc
             self._alive = None
             self.incarnations[name] = inc
@@ -614,7 +620,26 @@ class NodeProcess:
         if reason is not None:
             self.log.event(t_next, "base", "chain_changed", f"epoch {view.epoch}: {reason}",
                            epoch=view.epoch, reason=reason)
-        self.publish_chain(step + 1, t, view)
+        if self.lockstep or self.virtual or self._chain_due(view, t):
+            self.publish_chain(step + 1, t, view)
+
+    def _chain_due(self, view: ChainView, t: float) -> bool:
+        """Real time: whether the supervisor sends its chain at this step.  A node adopts a
+        chain of its epoch or newer when it arrives, so the chain goes out when it changes,
+        at the step after (a copy dropped by a congested queue), every CHAIN_REPEAT, and at
+        once after a node joined the mesh.  Sent at every step, it woke all N processes at
+        once: at 50 processes the pose latency's p99 was 11.8x and 13.1x bare Zenoh."""
+        last = self._chain_sent
+        if last is None or last[0] != view:
+            first = t  # [s]
+        else:
+            _, first, latest = last
+            if not (self._chain_owed or t - first < 1.5 * self.cfg.scenario.T
+                    or t - latest >= CHAIN_REPEAT - 1e-9):
+                return False
+        self._chain_sent = (view, first, t)
+        self._chain_owed = False
+        return True
 
     def publish_chain(self, applies: int, t: float, view: ChainView) -> None:
         msg = ChainMsg(self.cfg.name, 0, t, applies, view.epoch,
