@@ -1,17 +1,21 @@
 """The swarm as processes: lockstep rate, pose latency vs bare Zenoh, RSS, real-time capacity.
 
     python -m benchmarks.bench_swarm [--json PATH] [--sizes 7,10,20,50]
-        [--rt-sizes 10x3,48x3,98:60] [--topology auto|mesh|router]
+        [--rt-sizes 10x6,48x6,98:60] [--topology auto|mesh|router]
         [--traffic neighbours|everyone] [--spacing M]
 
-With no flag it measures every figure of issue 13's done-when in one run (7.3 minutes on
-the 2-core machine of 2026-12-24): lockstep rates at 7-50 antennas, real time at 12 and 50
-processes three times each and at 100 processes once for 60 s of sim time (`N[:D][xK]`: size
-N for D sim s, K runs), pose latency against bare Zenoh at each, RSS, the bridge, and from
-launch to sim t = 0 for each size and for two-walls.  A size run K times reports the median
-of its runs' figures (each run's ratio is to its own baseline, run right after it) and the
-worst of its missed deadlines, bridge and start; `..._run<i>` keys keep each run's ratios.
-One run's p99 ratio moves by a third from run to run, the baseline's own p99 as much.
+With no flag it measures every figure of issue 13's done-when in one run: lockstep rates at
+7-50 antennas, real time at 12 and 50 processes in six pairs each and at 100 processes once
+for 60 s of sim time (`N[:D][xK]`: size N for D sim s, K pairs), pose latency against bare
+Zenoh at each, RSS, the bridge, and from launch to sim t = 0 for each size and for two-walls.
+A pair is a swarm run and a bare-Zenoh run of its shape, back to back, the swarm first in
+even pairs and bare Zenoh first in odd ones.  A size run K times reports the median of its
+pairs' ratios with a 95 % percentile-bootstrap interval (from 6 pairs), a verdict against
+the targets at 12 and 50 processes (`met` only when the whole interval is under the target),
+and the worst of its missed deadlines, bridge and start; `..._run<i>` keys keep each pair.
+Why pairs and an interval: at about 0.3 ms, the p50 of either side moves by 0.1-0.2 ms from
+one run to the next with the host's idle state, and the median of 3 ratios moved from 0.92x
+to 1.39x between two benches of the same code (docs/results.md).
 `--topology auto` is the launcher's rule (a router above 30 nodes), resolved per size, for
 the swarm and its bare-Zenoh baseline alike.
 
@@ -62,6 +66,7 @@ from manet_mesh.initial import initial_positions
 from manet_mesh.runlog.merge import merge_run
 from manet_mesh.runlog.nodelog import read_node_log
 from manet_mesh.scenario import load_scenario
+from manet_mesh.study.stats import median_ci
 from manet_mesh.swarm.clocks import step_phase
 from manet_mesh.swarm.hosts import AUTO_ROUTER_NODES
 from manet_mesh.swarm.launcher import run_launch
@@ -151,15 +156,36 @@ def parse_sizes(text: str, duration: float) -> list[tuple[int, float, int]]:
 
 # how runs of one size combine; every other figure: their median
 WORST: dict[str, Callable[[list[float]], float]] = {
-    "missed_pct": max, "status": max, "start_to_t0_s": max, "bridge_held": min, "steps": sum}
+    "missed_pct": max, "status": max, "start_to_t0_s": max, "bridge_held": min, "steps": sum,
+    "swarm_first": sum}
+RATIOS = ("ratio_p50", "ratio_p99")
+# issue 13's targets for the ratio to bare Zenoh, at 12 and 50 processes [1]
+TARGETS = {"ratio_p50": 1.2, "ratio_p99": 2.0}
+TARGET_PROCESSES = (12, 50)
 
 
 def combine(runs: list[dict[str, float]]) -> dict[str, float]:
     """One size's runs as one: the worst of each pass/fail figure, the total of steps, the
-    median of every other (the ratios: the median of each run's ratio to its own bare
-    Zenoh, so every ratio pairs a swarm with the baseline run right after it)."""
-    return {key: float(WORST.get(key, statistics.median)([r[key] for r in runs]))
-            for key in runs[0]}
+    median of every other (the ratios: the median of each pair's ratio, so every ratio pairs
+    a swarm run with the baseline run beside it), and for each ratio a 95 % percentile
+    bootstrap interval of that median over the pairs (`<ratio>_ci_low`, `_ci_high`; NaN
+    below 6 pairs, where no interval can hold the median with 95 %)."""
+    out = {key: float(WORST.get(key, statistics.median)([r[key] for r in runs]))
+           for key in runs[0]}
+    for key in RATIOS:
+        if key in runs[0]:
+            _, out[f"{key}_ci_low"], out[f"{key}_ci_high"] = median_ci([r[key] for r in runs])
+    return out
+
+
+def verdict(st: dict[str, float], key: str) -> str:
+    """`met` if the interval of the median ratio lies at or under the target, `missed` if
+    above it, `undecided` if it holds the target; without an interval (fewer than 6
+    pairs), the median alone says met or missed, marked `(median only)`."""
+    target, low, high = TARGETS[key], st[f"{key}_ci_low"], st[f"{key}_ci_high"]
+    if math.isnan(low):
+        return ("met" if st[key] <= target else "missed") + " (median only)"
+    return "met" if high <= target else "missed" if low > target else "undecided"
 
 
 def start_to_t0(scenario: str, duration: float) -> float:
@@ -190,9 +216,10 @@ def lockstep_rate(n: int, steps: int, chain: str, topology: str = "mesh") -> flo
         return len(log.leaf("state")) / ((log.last_wall_ns - log.first_wall_ns) / 1e9)
 
 
-def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
-                   traffic: str = "neighbours", spacing: float = 9.0) -> dict[str, float]:
-    """Missed deadlines, pose latency and RSS of one real-time run (speed 1)."""
+def swarm_stats(n: int, duration: float, chain: str, topology: str = "mesh",
+                traffic: str = "neighbours", spacing: float = 9.0) -> dict[str, float]:
+    """Missed deadlines, pose latency, RSS, bridge and start of one real-time run (speed 1);
+    `pose_bytes` is its mean pose size [B], which its bare-Zenoh baseline publishes."""
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sc = load_scenario(field_scenario(tmp, n, duration, spacing))
@@ -249,25 +276,57 @@ def realtime_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                and a is not None and lo <= tx[(s, q)] <= hi]
         lat_loop = [(w - tx[(s, q)]) * 1e3 for s, q, w, _ in rx if (s, q) in tx
                     and lo <= tx[(s, q)] <= hi]
-        # the baseline right after, same shape: processes, topology, cells, size, rate
-        opts = resolve({"clock": "realtime", "traffic": traffic})
-        bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
-                              topology=topology, period=sc.T, duration=min(duration, 20.0),
-                              phases=[step_phase(n.name, sc.T, [m.name for m in sc.nodes])
-                                      for n in sc.nodes],
-                              size=round(statistics.mean(sizes)) if sizes else 150)
-        b50, b99 = percentile(bare, 0.5), percentile(bare, 0.99)
-        p50, p99 = percentile(lat, 0.5), percentile(lat, 0.99)
         return {"status": status, "missed_pct": 100.0 * missed / max(1, total),
-                "steps": total, "lat_p50_ms": p50, "lat_p99_ms": p99,
+                "steps": total, "lat_p50_ms": percentile(lat, 0.5),
+                "lat_p99_ms": percentile(lat, 0.99),
                 "lat_all_p50_ms": percentile(lat_all, 0.5),
                 "lat_all_p99_ms": percentile(lat_all, 0.99),
                 "loop_p50_ms": percentile(lat_loop, 0.5),
                 "loop_p99_ms": percentile(lat_loop, 0.99),
-                "bare_p50_ms": b50, "bare_p99_ms": b99, "ratio_p50": p50 / b50,
-                "ratio_p99": p99 / b99,
+                "pose_bytes": statistics.mean(sizes) if sizes else 150.0,
                 "rss_mb_median": statistics.median(rss) if rss else math.nan,
                 "start_to_t0_s": la.t0_wall - called, "bridge_held": float(bridge.passed)}
+
+
+def bare_stats(n: int, duration: float, topology: str, traffic: str, spacing: float,
+               size: float) -> dict[str, float]:
+    """Bare Zenoh in the shape of `n` antennas' swarm (bare_zenoh.py): processes, topology,
+    cells, positions, phases, rate and pose size [B]."""
+    with tempfile.TemporaryDirectory() as d:
+        sc = load_scenario(field_scenario(Path(d), n, duration, spacing))
+    opts = resolve({"clock": "realtime", "traffic": traffic})
+    bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
+                          topology=topology, period=sc.T, duration=min(duration, 20.0),
+                          phases=[step_phase(m.name, sc.T, [k.name for k in sc.nodes])
+                                  for m in sc.nodes],
+                          size=round(size))
+    return {"bare_p50_ms": percentile(bare, 0.5), "bare_p99_ms": percentile(bare, 0.99)}
+
+
+def swarm_first(i: int) -> bool:
+    """Pair i's order: the swarm first in even pairs, bare Zenoh first in odd ones, so that a
+    drift of the host over the pairs (or an after-effect of either side) falls on both."""
+    return i % 2 == 0
+
+
+def realtime_pair(i: int, n: int, duration: float, chain: str, topology: str, traffic: str,
+                  spacing: float, size: float | None) -> dict[str, float]:
+    """One swarm run and its bare-Zenoh baseline, back to back in `swarm_first(i)`'s order,
+    and their ratios.  `size`: the pose size [B] a bare-first pair publishes (an earlier
+    pair's); the first pair is swarm-first, so there is always one."""
+    def swarm() -> dict[str, float]:
+        return swarm_stats(n, duration, chain, topology, traffic, spacing)
+
+    if swarm_first(i) or size is None:
+        run = swarm()
+        run |= bare_stats(n, duration, topology, traffic, spacing, run["pose_bytes"])
+    else:
+        base = bare_stats(n, duration, topology, traffic, spacing, size)
+        run = swarm() | base
+    run["swarm_first"] = float(swarm_first(i) or size is None)
+    run["ratio_p50"] = run["lat_p50_ms"] / run["bare_p50_ms"]
+    run["ratio_p99"] = run["lat_p99_ms"] / run["bare_p99_ms"]
+    return run
 
 
 BARE_SUB = """
@@ -317,11 +376,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="7,10,20,50")
-    ap.add_argument("--rt-sizes", default="10x3,48x3,98:60",
+    ap.add_argument("--rt-sizes", default="10x6,48x6,98:60",
                     help="real-time runs, antennas per run: N[:D][xK] runs size N for D sim "
-                    "s, K times (each with its own bare-Zenoh baseline)")
+                    "s, K times (each paired with its own bare-Zenoh baseline, the order "
+                    "alternating; 6 pairs give a 95 %% interval)")
     ap.add_argument("--steps", type=int, default=60)
-    ap.add_argument("--rt-duration", type=float, default=20.0)
+    ap.add_argument("--rt-duration", type=float, default=15.0)
     ap.add_argument("--chain", choices=("election", "supervisor"), default="election",
                     help="chain owner of the runs (the launcher's default: election)")
     ap.add_argument("--topology", choices=("auto", "mesh", "router"), default="auto",
@@ -358,12 +418,14 @@ def main() -> None:
     for n, duration, repeats in parse_sizes(a.rt_sizes, a.rt_duration):
         topology = concrete_topology(a.topology, n + 2)
         procs = n + 2
-        runs = []
+        runs: list[dict[str, float]] = []
+        size: float | None = None
         for i in range(repeats):
-            run = realtime_stats(n, duration, a.chain, topology, a.traffic, a.spacing)
+            run = realtime_pair(i, n, duration, a.chain, topology, a.traffic, a.spacing, size)
+            size = size if size is not None else run["pose_bytes"]
             print_run(n, topology, duration, run)
             runs.append(run)
-            for key in ("ratio_p50", "ratio_p99", "missed_pct"):
+            for key in ("ratio_p50", "ratio_p99", "missed_pct", "lat_p50_ms", "bare_p50_ms"):
                 figures[f"realtime_{key}_{procs}_run{i + 1}"] = run[key]
         st = combine(runs)
         for key, value in st.items():
@@ -382,15 +444,21 @@ def main() -> None:
         figures[f"realtime_duration_s_{procs}"] = duration
         figures[f"topology_{procs}"] = topology
         figures[f"realtime_runs_{procs}"] = repeats
+        for key in RATIOS:
+            if procs in TARGET_PROCESSES:
+                figures[f"realtime_{key}_verdict_{procs}"] = verdict(st, key)
         if repeats > 1:
-            r50 = [r["ratio_p50"] for r in runs]
-            r99 = [r["ratio_p99"] for r in runs]
-            print(f"realtime  {procs} processes, {repeats} runs: ratio to bare Zenoh p50 "
-                  f"median {st['ratio_p50']:.2f} ({min(r50):.2f}-{max(r50):.2f}), p99 median "
-                  f"{st['ratio_p99']:.2f} ({min(r99):.2f}-{max(r99):.2f}); worst missed "
+            print(f"realtime  {procs} processes, {repeats} pairs: worst missed "
                   f"{st['missed_pct']:.2f}%; bridge "
                   f"{'held in every run' if st['bridge_held'] else 'BROKEN in a run'}",
                   flush=True)
+            for key in RATIOS:
+                rs = [r[key] for r in runs]
+                target = (f"; target <= {TARGETS[key]:g}x: {verdict(st, key)}"
+                          if procs in TARGET_PROCESSES else "")
+                print(f"          {key}: median {st[key]:.2f} (95 % CI "
+                      f"{st[key + '_ci_low']:.2f}-{st[key + '_ci_high']:.2f}; pairs "
+                      f"{min(rs):.2f}-{max(rs):.2f}){target}", flush=True)
     write_json(a.json, figures)
 
 

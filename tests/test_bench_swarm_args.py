@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from benchmarks.bench_swarm import combine, concrete_topology, parse_sizes
+from benchmarks.bench_swarm import combine, concrete_topology, parse_sizes, swarm_first, verdict
 from manet_mesh.swarm.hosts import AUTO_ROUTER_NODES
 
 
@@ -40,3 +42,37 @@ def test_runs_of_one_size_combine_to_their_median_and_their_worst() -> None:
     assert st["ratio_p99"] == 1.8  # the median run's ratio, not the mean (1.93)
     assert st["missed_pct"] == 0.2 and st["bridge_held"] == 0.0 and st["start_to_t0_s"] == 3.0
     assert st["steps"] == 30.0
+
+
+def test_pairs_alternate_their_order_starting_with_the_swarm() -> None:
+    # the first pair measures the pose size the bare-first pairs publish
+    assert [swarm_first(i) for i in range(6)] == [True, False, True, False, True, False]
+
+
+def pairs(ratios: list[float]) -> list[dict[str, float]]:
+    return [{"ratio_p50": r, "ratio_p99": 2 * r, "missed_pct": 0.0, "steps": 1.0,
+             "swarm_first": float(i % 2 == 0)} for i, r in enumerate(ratios)]
+
+
+def test_six_pairs_give_an_interval_around_the_median_ratio() -> None:
+    st = combine(pairs([1.0, 1.1, 0.9, 1.05, 0.95, 1.3]))
+    assert st["ratio_p50"] == pytest.approx(1.025)
+    assert 0.9 <= st["ratio_p50_ci_low"] < st["ratio_p50"] < st["ratio_p50_ci_high"] <= 1.3
+    assert st["swarm_first"] == 3.0
+
+
+def test_fewer_than_six_pairs_give_no_interval() -> None:
+    st = combine(pairs([1.0, 1.1, 0.9]))
+    assert math.isnan(st["ratio_p50_ci_low"]) and math.isnan(st["ratio_p50_ci_high"])
+    assert verdict(st, "ratio_p50") == "met (median only)"
+    assert verdict(combine(pairs([1.3, 1.4, 1.25])), "ratio_p50") == "missed (median only)"
+
+
+@pytest.mark.parametrize(("ratios", "expected"), [
+    ([1.0, 1.05, 0.95, 1.1, 1.0, 1.02], "met"),          # the whole interval under 1.2
+    ([1.5, 1.6, 1.45, 1.7, 1.55, 1.5], "missed"),        # the whole interval over it
+    ([0.9, 1.5, 1.0, 1.4, 1.1, 1.3], "undecided"),       # the interval holds 1.2
+])
+def test_the_verdict_is_the_intervals_not_the_medians(ratios: list[float],
+                                                       expected: str) -> None:
+    assert verdict(combine(pairs(ratios)), "ratio_p50") == expected
