@@ -59,19 +59,26 @@ with lock:
 """
 
 
+def bare_start(n: int) -> float:
+    """A wall time [s since epoch] by which `n` processes have imported and joined."""
+    return time.time() + 5.0 + 0.05 * n
+
+
 def bare_latencies(positions: Sequence[tuple[float, float]], grid: CellGrid | None, *,
                    topology: str, period: float, size: int, duration: float,
                    phases: Sequence[float] | None = None,
-                   warmup: float = 0.2) -> list[float]:
+                   warmup: float = 0.2, start: float | None = None) -> list[float]:
     """One-way latencies [ms] of every delivered message, `len(positions)` processes;
     process i publishes at start + phases[i] + k period [s] (the swarm's nodes step at
-    their own phase, clocks.step_phase; all at once would measure bursts instead)."""
+    their own phase, clocks.step_phase; all at once would measure bursts instead).
+    `start`: that wall time [s since epoch] (default: time enough for every process to
+    import and join, bare_start), for a caller that samples the run's CPU."""
     from manet_mesh.swarm.launcher import free_port
     from manet_mesh.swarm.router import wait_until_listening
 
     hub = f"tcp/127.0.0.1:{free_port()}"
     n = len(positions)
-    start = time.time() + 5.0 + 0.05 * n  # every process imported and joined by then
+    start = bare_start(n) if start is None else start
     procs: list[subprocess.Popen[str]] = []
     pgid = 0
     try:

@@ -59,7 +59,8 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from benchmarks.bare_zenoh import bare_latencies
+from benchmarks.bare_zenoh import bare_latencies, bare_start
+from benchmarks.cpu_sampler import CpuSampler
 from benchmarks.figures import write_json
 from manet_mesh.analysis.check import check_run
 from manet_mesh.initial import initial_positions
@@ -247,8 +248,11 @@ def swarm_stats(n: int, duration: float, chain: str, topology: str = "mesh",
         plan = plan_launch(sc, {"clock": "realtime", "chain": chain, "topology": topology,
                                 "traffic": traffic, "progress": "none"})
         called = time.time()
-        status, la = run_launch(plan, tmp / "run")
+        with CpuSampler() as cpu:
+            status, la = run_launch(plan, tmp / "run")
         th.join(timeout=5)
+        # its steady window in wall time (speed 1), as the latency's
+        busy = cpu.cores(la.t0_wall + WARMUP * duration, la.t0_wall + duration - WIND_DOWN)
         merge_run(tmp / "run")  # as `launch` does, into run.mcap, which the checker reads
         bridge = next(c for c in check_run(tmp / "run").checks if c.name == "bridge (eq. 13)")
         missed = total = 0
@@ -284,6 +288,7 @@ def swarm_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                 "loop_p50_ms": percentile(lat_loop, 0.5),
                 "loop_p99_ms": percentile(lat_loop, 0.99),
                 "pose_bytes": statistics.mean(sizes) if sizes else 150.0,
+                "cpu_cores": busy,
                 "rss_mb_median": statistics.median(rss) if rss else math.nan,
                 "start_to_t0_s": la.t0_wall - called, "bridge_held": float(bridge.passed)}
 
@@ -295,12 +300,16 @@ def bare_stats(n: int, duration: float, topology: str, traffic: str, spacing: fl
     with tempfile.TemporaryDirectory() as d:
         sc = load_scenario(field_scenario(Path(d), n, duration, spacing))
     opts = resolve({"clock": "realtime", "traffic": traffic})
-    bare = bare_latencies([tuple(p) for p in initial_positions(sc)], traffic_grid(sc, opts),
-                          topology=topology, period=sc.T, duration=min(duration, 20.0),
-                          phases=[step_phase(m.name, sc.T, [k.name for k in sc.nodes])
-                                  for m in sc.nodes],
-                          size=round(size))
-    return {"bare_p50_ms": percentile(bare, 0.5), "bare_p99_ms": percentile(bare, 0.99)}
+    span, start = min(duration, 20.0), bare_start(len(sc.nodes))
+    with CpuSampler() as cpu:
+        bare = bare_latencies([tuple(p) for p in initial_positions(sc)],
+                              traffic_grid(sc, opts), topology=topology, period=sc.T,
+                              duration=span, start=start,
+                              phases=[step_phase(m.name, sc.T, [k.name for k in sc.nodes])
+                                      for m in sc.nodes],
+                              size=round(size), warmup=WARMUP)
+    return {"bare_p50_ms": percentile(bare, 0.5), "bare_p99_ms": percentile(bare, 0.99),
+            "bare_cpu_cores": cpu.cores(start + WARMUP * span, start + span - WIND_DOWN)}
 
 
 def swarm_first(i: int) -> bool:
@@ -440,6 +449,8 @@ def main() -> None:
         figures[f"bare_latency_p50_ms_{procs}"] = st["bare_p50_ms"]
         figures[f"bare_latency_p99_ms_{procs}"] = st["bare_p99_ms"]
         figures[f"rss_mb_median_{procs}"] = st["rss_mb_median"]
+        figures[f"realtime_cpu_cores_{procs}"] = st["cpu_cores"]
+        figures[f"bare_cpu_cores_{procs}"] = st["bare_cpu_cores"]
         figures[f"start_to_t0_s_{procs}"] = st["start_to_t0_s"]
         figures[f"realtime_duration_s_{procs}"] = duration
         figures[f"topology_{procs}"] = topology
@@ -472,7 +483,8 @@ def print_run(n: int, topology: str, duration: float, st: dict[str, float]) -> N
           f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
           f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); to the node loop "
           f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
-          f"{st['rss_mb_median']:.0f} MB; status {st['status']:.0f}", flush=True)
+          f"{st['rss_mb_median']:.0f} MB; CPU {st['cpu_cores']:.2f} cores (bare Zenoh "
+          f"{st['bare_cpu_cores']:.2f}); status {st['status']:.0f}", flush=True)
 
 
 if __name__ == "__main__":
