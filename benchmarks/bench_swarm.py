@@ -60,6 +60,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from benchmarks.bare_zenoh import bare_latencies, bare_start
+from benchmarks.cpu_load import cpu_load
 from benchmarks.cpu_sampler import CpuSampler
 from benchmarks.figures import write_json
 from manet_mesh.analysis.check import check_run
@@ -159,7 +160,7 @@ def parse_sizes(text: str, duration: float) -> list[tuple[int, float, int]]:
 WORST: dict[str, Callable[[list[float]], float]] = {
     "missed_pct": max, "status": max, "start_to_t0_s": max, "bridge_held": min, "steps": sum,
     "swarm_first": sum}
-RATIOS = ("ratio_p50", "ratio_p99")
+RATIOS = ("ratio_p50", "ratio_p99", "loaded_ratio_p50", "loaded_ratio_p99")
 # issue 13's targets for the ratio to bare Zenoh, at 12 and 50 processes [1]
 TARGETS = {"ratio_p50": 1.2, "ratio_p99": 2.0}
 TARGET_PROCESSES = (12, 50)
@@ -294,22 +295,25 @@ def swarm_stats(n: int, duration: float, chain: str, topology: str = "mesh",
 
 
 def bare_stats(n: int, duration: float, topology: str, traffic: str, spacing: float,
-               size: float) -> dict[str, float]:
+               size: float, load_cores: float = 0.0, prefix: str = "bare") -> dict[str, float]:
     """Bare Zenoh in the shape of `n` antennas' swarm (bare_zenoh.py): processes, topology,
-    cells, positions, phases, rate and pose size [B]."""
+    cells, positions, phases, rate and pose size [B]; beside a synthetic load of
+    `load_cores` (cpu_load.py) if > 0.  Keys `<prefix>_p50_ms`, `_p99_ms`, `_cpu_cores`
+    (the load included)."""
     with tempfile.TemporaryDirectory() as d:
         sc = load_scenario(field_scenario(Path(d), n, duration, spacing))
     opts = resolve({"clock": "realtime", "traffic": traffic})
     span, start = min(duration, 20.0), bare_start(len(sc.nodes))
-    with CpuSampler() as cpu:
+    with CpuSampler() as cpu, cpu_load(load_cores, limit=start - time.time() + span + 30.0):
         bare = bare_latencies([tuple(p) for p in initial_positions(sc)],
                               traffic_grid(sc, opts), topology=topology, period=sc.T,
                               duration=span, start=start,
                               phases=[step_phase(m.name, sc.T, [k.name for k in sc.nodes])
                                       for m in sc.nodes],
                               size=round(size), warmup=WARMUP)
-    return {"bare_p50_ms": percentile(bare, 0.5), "bare_p99_ms": percentile(bare, 0.99),
-            "bare_cpu_cores": cpu.cores(start + WARMUP * span, start + span - WIND_DOWN)}
+    return {f"{prefix}_p50_ms": percentile(bare, 0.5),
+            f"{prefix}_p99_ms": percentile(bare, 0.99),
+            f"{prefix}_cpu_cores": cpu.cores(start + WARMUP * span, start + span - WIND_DOWN)}
 
 
 def swarm_first(i: int) -> bool:
@@ -319,10 +323,12 @@ def swarm_first(i: int) -> bool:
 
 
 def realtime_pair(i: int, n: int, duration: float, chain: str, topology: str, traffic: str,
-                  spacing: float, size: float | None) -> dict[str, float]:
+                  spacing: float, size: float | None, loaded: bool = False) -> dict[str, float]:
     """One swarm run and its bare-Zenoh baseline, back to back in `swarm_first(i)`'s order,
     and their ratios.  `size`: the pose size [B] a bare-first pair publishes (an earlier
-    pair's); the first pair is swarm-first, so there is always one."""
+    pair's); the first pair is swarm-first, so there is always one.  `loaded`: then also
+    bare Zenoh beside a load of the swarm's extra CPU (its cores less the baseline's),
+    `loaded_*` and `loaded_ratio_*` (the swarm's latency over that run's)."""
     def swarm() -> dict[str, float]:
         return swarm_stats(n, duration, chain, topology, traffic, spacing)
 
@@ -335,6 +341,12 @@ def realtime_pair(i: int, n: int, duration: float, chain: str, topology: str, tr
     run["swarm_first"] = float(swarm_first(i) or size is None)
     run["ratio_p50"] = run["lat_p50_ms"] / run["bare_p50_ms"]
     run["ratio_p99"] = run["lat_p99_ms"] / run["bare_p99_ms"]
+    if loaded:
+        extra = run["cpu_cores"] - run["bare_cpu_cores"]
+        run |= bare_stats(n, duration, topology, traffic, spacing, run["pose_bytes"],
+                          extra if math.isfinite(extra) else 0.0, prefix="loaded")
+        run["loaded_ratio_p50"] = run["lat_p50_ms"] / run["loaded_p50_ms"]
+        run["loaded_ratio_p99"] = run["lat_p99_ms"] / run["loaded_p99_ms"]
     return run
 
 
@@ -402,6 +414,10 @@ def main() -> None:
                     "(14: each hears only its chain neighbours, inside the comfort zone)")
     ap.add_argument("--start-scenario", default="two-walls",
                     help="the scenario whose launch-to-t0 is measured ('' for none)")
+    ap.add_argument("--loaded-baseline", action="store_true",
+                    help="real time: also run each pair's bare Zenoh beside a synthetic load "
+                    "of the swarm's extra CPU (benchmarks/cpu_load.py): is a ratio the "
+                    "swarm's message path or the load it puts on the host? (adds a run a pair)")
     ap.add_argument("--json", metavar="PATH", help="also write the figures here")
     a = ap.parse_args()
     figures: dict[str, float | int | str] = {"chain": a.chain, "topology": a.topology,
@@ -430,12 +446,15 @@ def main() -> None:
         runs: list[dict[str, float]] = []
         size: float | None = None
         for i in range(repeats):
-            run = realtime_pair(i, n, duration, a.chain, topology, a.traffic, a.spacing, size)
+            run = realtime_pair(i, n, duration, a.chain, topology, a.traffic, a.spacing, size,
+                                a.loaded_baseline)
             size = size if size is not None else run["pose_bytes"]
             print_run(n, topology, duration, run)
             runs.append(run)
-            for key in ("ratio_p50", "ratio_p99", "missed_pct", "lat_p50_ms", "bare_p50_ms"):
-                figures[f"realtime_{key}_{procs}_run{i + 1}"] = run[key]
+            for key in ("ratio_p50", "ratio_p99", "missed_pct", "lat_p50_ms", "bare_p50_ms",
+                        "loaded_ratio_p50", "loaded_ratio_p99"):
+                if key in run:
+                    figures[f"realtime_{key}_{procs}_run{i + 1}"] = run[key]
         st = combine(runs)
         for key, value in st.items():
             figures[f"realtime_{key}_{procs}"] = value  # n + 2 processes
@@ -455,7 +474,7 @@ def main() -> None:
         figures[f"realtime_duration_s_{procs}"] = duration
         figures[f"topology_{procs}"] = topology
         figures[f"realtime_runs_{procs}"] = repeats
-        for key in RATIOS:
+        for key in TARGETS:
             if procs in TARGET_PROCESSES:
                 figures[f"realtime_{key}_verdict_{procs}"] = verdict(st, key)
         if repeats > 1:
@@ -463,10 +482,10 @@ def main() -> None:
                   f"{st['missed_pct']:.2f}%; bridge "
                   f"{'held in every run' if st['bridge_held'] else 'BROKEN in a run'}",
                   flush=True)
-            for key in RATIOS:
+            for key in (k for k in RATIOS if k in st):
                 rs = [r[key] for r in runs]
                 target = (f"; target <= {TARGETS[key]:g}x: {verdict(st, key)}"
-                          if procs in TARGET_PROCESSES else "")
+                          if procs in TARGET_PROCESSES and key in TARGETS else "")
                 print(f"          {key}: median {st[key]:.2f} (95 % CI "
                       f"{st[key + '_ci_low']:.2f}-{st[key + '_ci_high']:.2f}; pairs "
                       f"{min(rs):.2f}-{max(rs):.2f}){target}", flush=True)
@@ -485,6 +504,11 @@ def print_run(n: int, topology: str, duration: float, st: dict[str, float]) -> N
           f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
           f"{st['rss_mb_median']:.0f} MB; CPU {st['cpu_cores']:.2f} cores (bare Zenoh "
           f"{st['bare_cpu_cores']:.2f}); status {st['status']:.0f}", flush=True)
+    if "loaded_p50_ms" in st:
+        print(f"          bare Zenoh beside a load of the swarm's extra CPU: "
+              f"{st['loaded_p50_ms']:.2f} / {st['loaded_p99_ms']:.2f} ms, CPU "
+              f"{st['loaded_cpu_cores']:.2f} cores; ratio {st['loaded_ratio_p50']:.2f} / "
+              f"{st['loaded_ratio_p99']:.2f}", flush=True)
 
 
 if __name__ == "__main__":
