@@ -4,18 +4,20 @@
         [--rt-sizes 10x6,48x6,98:60] [--topology auto|mesh|router]
         [--traffic neighbours|everyone] [--spacing M]
 
-With no flag it measures every figure of issue 13's done-when in one run: lockstep rates at
-7-50 antennas, real time at 12 and 50 processes in six pairs each and at 100 processes once
-for 60 s of sim time (`N[:D][xK]`: size N for D sim s, K pairs), pose latency against bare
-Zenoh at each, RSS, the bridge, and from launch to sim t = 0 for each size and for two-walls.
+With no flag it measures every figure of issue 13's done-when in one run (10.2 minutes on
+the 2-core machine of 2026-12-24): lockstep rates at 7-50 antennas, real time at 12 and 50
+processes in six pairs each and at 100 processes once for 60 s of sim time (`N[:D][xK]`:
+size N for D sim s, K pairs), pose latency against bare Zenoh at each, CPU, RSS, the
+bridge, and from launch to sim t = 0 for each size and for two-walls.
+
 A pair is a swarm run and a bare-Zenoh run of its shape, back to back, the swarm first in
 even pairs and bare Zenoh first in odd ones.  A size run K times reports the median of its
 pairs' ratios with a 95 % percentile-bootstrap interval (from 6 pairs), a verdict against
-the targets at 12 and 50 processes (`met` only when the whole interval is under the target),
-and the worst of its missed deadlines, bridge and start; `..._run<i>` keys keep each pair.
-Why pairs and an interval: at about 0.3 ms, the p50 of either side moves by 0.1-0.2 ms from
-one run to the next with the host's idle state, and the median of 3 ratios moved from 0.92x
-to 1.39x between two benches of the same code (docs/results.md).
+the targets at 12 and 50 processes (`met` only when the whole interval is under the
+target), and the worst of its missed deadlines, bridge and start; `..._run<i>` keys keep
+each pair.  Why pairs and an interval: at about 0.3 ms, the p50 of either side moves by
+0.1-0.2 ms from one run to the next with the host's idle state, and the median of 3 ratios
+moved from 0.92x to 1.39x between two benches of the same code (docs/results.md).
 `--topology auto` is the launcher's rule (a router above 30 nodes), resolved per size, for
 the swarm and its bare-Zenoh baseline alike.
 
@@ -24,7 +26,7 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
   (process start-up excluded), open field, N antennas.
 - pose latency: wall time from a node's tx record (stamped just before its put) to each receiver's
   Zenoh callback (the rx record's `arrived` stamp) for the same (src, seq) in a real-time
-  run, next to bare Zenoh processes of the same shape run right after it, which stamp at
+  run, next to bare Zenoh processes of the same shape run beside it in its pair, which stamp at
   their callback too (benchmarks/bare_zenoh.py: the same process count, topology, cells,
   message size and rate), and the ratio; also to the receiver's rx record's wall stamp
   (its loop took it: with cells, when the loop next woke for anything else or for its step,
@@ -37,6 +39,10 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
   `bare_latency_p50_ms_<P>`, `rss_mb_median_<P>` (P processes), `lockstep_<chain>_steps_per_s_<N>`
   (N antennas), ...
 - RSS: VmRSS of every node process, read from /proc mid-run.
+- CPU: the cores each side keeps busy over its steady window (benchmarks/cpu_sampler.py:
+  utime + stime of the bench's descendants), `realtime_cpu_cores_<P>`, `bare_cpu_cores_<P>`;
+  with `--loaded-baseline`, a third run per pair: bare Zenoh beside a synthetic load of the
+  swarm's extra CPU (cpu_load.py), `realtime_loaded_ratio_p99_<P>` and the like.
 - start: wall time from the call of `run_launch` to the agreed sim t = 0, when every node
   takes its first real-time step (`start_to_t0_s_<P>`; `start_to_t0_s_two_walls` from a
   short real-time run of two-walls).
