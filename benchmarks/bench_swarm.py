@@ -40,7 +40,8 @@ Every run is a real `run_launch` on loopback, in a temporary directory, bounded 
   (N antennas), ...
 - RSS: VmRSS of every node process, read from /proc mid-run.
 - CPU: the cores each side keeps busy over its steady window (benchmarks/cpu_sampler.py:
-  utime + stime of the bench's descendants), `realtime_cpu_cores_<P>`, `bare_cpu_cores_<P>`;
+  utime + stime of the bench's descendants), `realtime_cpu_cores_<P>`, `bare_cpu_cores_<P>`,
+  and of that the processes' main threads (a node's Python loop), `..._cpu_main_cores_<P>`;
   with `--loaded-baseline`, a third run per pair: bare Zenoh beside a synthetic load of the
   swarm's extra CPU (cpu_load.py), `realtime_loaded_ratio_p99_<P>` and the like.
 - start: wall time from the call of `run_launch` to the agreed sim t = 0, when every node
@@ -259,7 +260,8 @@ def swarm_stats(n: int, duration: float, chain: str, topology: str = "mesh",
             status, la = run_launch(plan, tmp / "run")
         th.join(timeout=5)
         # its steady window in wall time (speed 1), as the latency's
-        busy = cpu.cores(la.t0_wall + WARMUP * duration, la.t0_wall + duration - WIND_DOWN)
+        window = (la.t0_wall + WARMUP * duration, la.t0_wall + duration - WIND_DOWN)
+        busy, busy_main = cpu.cores(*window), cpu.main_cores(*window)
         merge_run(tmp / "run")  # as `launch` does, into run.mcap, which the checker reads
         bridge = next(c for c in check_run(tmp / "run").checks if c.name == "bridge (eq. 13)")
         missed = total = 0
@@ -295,7 +297,7 @@ def swarm_stats(n: int, duration: float, chain: str, topology: str = "mesh",
                 "loop_p50_ms": percentile(lat_loop, 0.5),
                 "loop_p99_ms": percentile(lat_loop, 0.99),
                 "pose_bytes": statistics.mean(sizes) if sizes else 150.0,
-                "cpu_cores": busy,
+                "cpu_cores": busy, "cpu_main_cores": busy_main,
                 "rss_mb_median": statistics.median(rss) if rss else math.nan,
                 "start_to_t0_s": la.t0_wall - called, "bridge_held": float(bridge.passed)}
 
@@ -317,9 +319,11 @@ def bare_stats(n: int, duration: float, topology: str, traffic: str, spacing: fl
                               phases=[step_phase(m.name, sc.T, [k.name for k in sc.nodes])
                                       for m in sc.nodes],
                               size=round(size), warmup=WARMUP)
+    window = (start + WARMUP * span, start + span - WIND_DOWN)
     return {f"{prefix}_p50_ms": percentile(bare, 0.5),
             f"{prefix}_p99_ms": percentile(bare, 0.99),
-            f"{prefix}_cpu_cores": cpu.cores(start + WARMUP * span, start + span - WIND_DOWN)}
+            f"{prefix}_cpu_cores": cpu.cores(*window),
+            f"{prefix}_cpu_main_cores": cpu.main_cores(*window)}
 
 
 def swarm_first(i: int) -> bool:
@@ -476,6 +480,8 @@ def main() -> None:
         figures[f"rss_mb_median_{procs}"] = st["rss_mb_median"]
         figures[f"realtime_cpu_cores_{procs}"] = st["cpu_cores"]
         figures[f"bare_cpu_cores_{procs}"] = st["bare_cpu_cores"]
+        figures[f"realtime_cpu_main_cores_{procs}"] = st["cpu_main_cores"]
+        figures[f"bare_cpu_main_cores_{procs}"] = st["bare_cpu_main_cores"]
         figures[f"start_to_t0_s_{procs}"] = st["start_to_t0_s"]
         figures[f"realtime_duration_s_{procs}"] = duration
         figures[f"topology_{procs}"] = topology
@@ -508,8 +514,9 @@ def print_run(n: int, topology: str, duration: float, st: dict[str, float]) -> N
           f"shape: {st['bare_p50_ms']:.2f} / {st['bare_p99_ms']:.2f} ms; ratio "
           f"{st['ratio_p50']:.2f} / {st['ratio_p99']:.2f}); to the node loop "
           f"{st['loop_p50_ms']:.2f} / {st['loop_p99_ms']:.2f} ms; RSS median "
-          f"{st['rss_mb_median']:.0f} MB; CPU {st['cpu_cores']:.2f} cores (bare Zenoh "
-          f"{st['bare_cpu_cores']:.2f}); status {st['status']:.0f}", flush=True)
+          f"{st['rss_mb_median']:.0f} MB; CPU {st['cpu_cores']:.2f} cores, main threads "
+          f"{st['cpu_main_cores']:.2f} (bare Zenoh {st['bare_cpu_cores']:.2f}, "
+          f"{st['bare_cpu_main_cores']:.2f}); status {st['status']:.0f}", flush=True)
     if "loaded_p50_ms" in st:
         print(f"          bare Zenoh beside a load of the swarm's extra CPU: "
               f"{st['loaded_p50_ms']:.2f} / {st['loaded_p99_ms']:.2f} ms, CPU "

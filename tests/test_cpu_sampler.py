@@ -12,7 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.cpu_sampler import TICKS_PER_S, CpuSampler, cores, descendants_cpu, parse_stat
+from benchmarks.cpu_sampler import (
+    TICKS_PER_S,
+    CpuSampler,
+    cores,
+    descendants_cpu,
+    descendants_cpu_split,
+    parse_stat,
+)
 
 
 def test_stat_fields_are_read_after_the_last_parenthesis_of_the_name() -> None:
@@ -59,6 +66,28 @@ def test_a_grandchilds_cpu_counts_and_the_root_itself_does_not() -> None:
         assert descendants_cpu(child.pid) >= 0.25
         burner = int(Path(f"/proc/{child.pid}/task/{child.pid}/children").read_text().split()[0])
         assert descendants_cpu(burner) == 0.0
+    finally:
+        os.killpg(child.pid, signal.SIGKILL)
+        child.wait()
+
+
+def test_the_main_threads_column_has_its_own_rate() -> None:
+    samples = [(0.0, 0.0, 0.0), (2.0, 1.0, 0.25)]
+    assert cores(samples, 0.0, 2.0) == pytest.approx(0.5)
+    assert cores(samples, 0.0, 2.0, column=2) == pytest.approx(0.125)
+
+
+def test_a_busy_child_main_thread_is_its_main_cpu() -> None:
+    # the burner spins in its main thread: its main-thread time is most of its CPU
+    child = subprocess.Popen([sys.executable, "-c", BURN], stdin=subprocess.PIPE,
+                             process_group=0)
+    try:
+        deadline = time.monotonic() + 30.0
+        while descendants_cpu_split(os.getpid())[1] < 0.25:
+            assert time.monotonic() < deadline, "the burner's main thread never showed"
+            time.sleep(0.05)  # polling a condition, bounded by the deadline
+        total, main = descendants_cpu_split(os.getpid())
+        assert main <= total + 0.05  # [s] the two clocks' granularity (ticks against ns)
     finally:
         os.killpg(child.pid, signal.SIGKILL)
         child.wait()
