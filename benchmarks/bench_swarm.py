@@ -17,14 +17,17 @@ the targets at 12 and 50 processes (`met` only when the whole interval is under 
 target), and the worst of its missed deadlines, bridge and start; `..._run<i>` keys keep
 each pair.  Why pairs and an interval: at about 0.3 ms, the p50 of either side moves by
 0.1-0.2 ms from one run to the next with the host's idle state, and the median of 3 ratios
-moved from 0.92x to 1.39x between two benches of the same code (docs/results.md).
+moved from 0.92x to 1.39x between two benches of the same code (docs/results.md).  Six
+pairs leave most verdicts `undecided` on this machine kind; `--sizes "" --rt-sizes
+10x20,48x20 --start-scenario ""` (27 minutes) decided three of the four.
 `--topology auto` is the launcher's rule (a router above 30 nodes), resolved per size, for
 the swarm and its bare-Zenoh baseline alike.
 
 Every run is a real `run_launch` on loopback, in a temporary directory, bounded in steps.
 - lockstep steps/s: steps logged by the agent / wall time between its first and last state
   (process start-up excluded), open field, N antennas.
-- pose latency: wall time from a node's tx record (stamped just before its put) to each receiver's
+- pose latency: wall time from a node's tx stamp (taken before it writes the tx record and
+  puts the pose; the record's write between them costs 18 us at the median) to each receiver's
   Zenoh callback (the rx record's `arrived` stamp) for the same (src, seq) in a real-time
   run, next to bare Zenoh processes of the same shape run beside it in its pair, which stamp at
   their callback too (benchmarks/bare_zenoh.py: the same process count, topology, cells,
