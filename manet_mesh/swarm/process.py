@@ -185,10 +185,17 @@ class NodeProcess:
         stamp `arrived` [s since epoch] (the loop may take a pose up to a step later, see
         Transport._on_sample; the delay between is the host's, not the middleware's).
         Measured from now back, so a skewed wall clock (--skew) skews it as it does node_t.
+        Never before sim t = 0 (what comes before the start is stamped at the start, as in
+        wall_sim): a sender whose clock runs ahead (--skew) steps, and so puts its first
+        poses in this node's callback, before this node's t0.  The elapsed time is read
+        before node_t(), so that a pause between the two reads can only make the stamp
+        later: read after it, a pause of about 2 ms at the start (9 processes at 4x on a
+        loaded 2-core host) gave -0.006 s, which the log refuses, and the node died.
         Elsewhere, or unstamped: node_t()."""
         if arrived is None or self.lockstep or self.virtual or self.cfg.await_start:
             return self.node_t()
-        return self.node_t() - max(0.0, time.time() - arrived) * self.opts.speed
+        elapsed = max(0.0, time.time() - arrived)  # [wall s]
+        return max(0.0, self.node_t() - elapsed * self.opts.speed)
 
     def wall_sim(self) -> float:
         """Real time: the sim time the wall clock says it is [s] (0 while t0 is not yet
