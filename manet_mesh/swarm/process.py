@@ -189,8 +189,9 @@ class NodeProcess:
         wall_sim): a sender whose clock runs ahead (--skew) steps, and so puts its first
         poses in this node's callback, before this node's t0.  The elapsed time is read
         before node_t(), so that a pause between the two reads can only make the stamp
-        later: read after it, a pause of about 2 ms at the start (9 processes at 4x on a
-        loaded 2-core host) gave -0.006 s, which the log refuses, and the node died.
+        later.  Read after it, a pause of about 2 ms at the start is enough for a negative
+        stamp at 4x, which the log refuses, and the node dies: most likely what killed three
+        nodes of a 4x run on a loaded 2-core host (-0.006 s; no skew in that run).
         Elsewhere, or unstamped: node_t()."""
         if arrived is None or self.lockstep or self.virtual or self.cfg.await_start:
             return self.node_t()
