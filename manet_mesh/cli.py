@@ -28,6 +28,27 @@ EXIT_RUN_FAILED = 3  # the run itself failed (a node crashed, no log was written
 EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM
 
 
+# What a run leaves in its output directory (runner, launcher, sim --clock virtual).
+RUN_FILES = ("run.json", "run.mcap", "nodes")
+
+
+def _fresh_out(out: Path) -> Path:
+    """`out`, refused (OptionError, exit 2, before anything starts) if a run was already
+    written there.  A second run into it would mix with the first: the base resumes from
+    the first run's persisted epoch (nodes/base.epoch), so a deterministic run is no longer
+    identical to itself (`diff` finds every chain off by 1024 epochs), and the node logs of
+    nodes the second run does not have made the merge fail after the whole run.  It would
+    also overwrite the first run's logs.  Other files (a study's run.log) are no run."""
+    if out.exists() and not out.is_dir():
+        raise OptionError(f"--out {out}: is a file, not a directory")
+    found = [name for name in RUN_FILES if (out / name).exists()]
+    if found:
+        raise OptionError(f"--out {out}: already holds a run ({', '.join(found)}); a new "
+                          "run there would mix with it: choose another directory or "
+                          "remove this one")
+    return out
+
+
 def _sim(args: argparse.Namespace) -> int:
     from manet_mesh.runner import default_out_dir, run_and_log
     from manet_mesh.swarm.options import given
@@ -44,7 +65,7 @@ def _sim(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if opts.get("seed") is not None:
         sc = sc.with_seed(opts["seed"])
-    out = Path(args.out) if args.out else default_out_dir(sc)
+    out = _fresh_out(Path(args.out)) if args.out else default_out_dir(sc)
     art = run_and_log(sc, out, plots=not args.no_plots, progress=True)
     _print_summary(art.summary, out, not args.no_plots)
     return _verdict(out)
@@ -71,7 +92,7 @@ def _sim_virtual(args: argparse.Namespace) -> int:
                           "virtual clock only (use launch for lockstep or realtime)")
     for w in plan.warnings:
         print(f"manet-mesh sim: warning: {w}", file=sys.stderr)
-    out = Path(args.out) if args.out else default_out_dir(plan.scenario)
+    out = _fresh_out(Path(args.out)) if args.out else default_out_dir(plan.scenario)
     out.mkdir(parents=True, exist_ok=True)
     with (out / "run.json").open("w") as fh:
         json.dump({"run_id": "mem", "driver": "in-process discrete-event",
@@ -174,7 +195,7 @@ def _launch(args: argparse.Namespace) -> int:
     plan = plan_launch(load_scenario(args.scenario), config, given(args))
     for w in plan.warnings:
         print(f"manet-mesh launch: warning: {w}", file=sys.stderr)
-    out = Path(args.out) if args.out else default_out_dir(plan.scenario)
+    out = _fresh_out(Path(args.out)) if args.out else default_out_dir(plan.scenario)
     status, la = run_launch(plan, out)
     write_events(out, la.events)
     interrupted = status == EXIT_INTERRUPTED  # what ran until then is merged and kept
@@ -315,7 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="with --clock virtual: a launch config (deploy/ name or "
                                     "TOML path)")
     add_flags(p, "launch")
-    p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
+    p.add_argument("--out", help="output directory, new or without a run in it (default "
+                                 "logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_sim)
     p = sub.add_parser("launch", help="the swarm as separate processes over Zenoh")
@@ -323,7 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="launch config: a name in deploy/ or a TOML path; flags "
                                     "given on the command line win over it")
     add_flags(p, "launch")
-    p.add_argument("--out", help="output directory (default logs/<scenario>-<UTC time>)")
+    p.add_argument("--out", help="output directory, new or without a run in it (default "
+                                 "logs/<scenario>-<UTC time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_launch)
     p = sub.add_parser("sweep", help="success rate over random initialisations")

@@ -17,6 +17,10 @@ and leaves it through its top wall:
 - `corridor`: a straight corridor of `length` whose end lies beyond what the antennas can
   bridge ((n + 1) d_max): the robot must rest with the bridge kept.
 
+The other kinds are meant to be completed: one whose route leaves the chain's straight-line
+reach ((n + 1) d_max from the base) is refused naming --antennas.  Within it a route may still
+need more antennas around its bends (the check's "goals reached" tells).
+
 Units: metres and seconds; the radio and motion limits are the paper's (r_max 24, d_max 16,
 d_min 6, v_max 1.5 m/s for antennas, 1 m/s for the robot).  A parameter that makes the
 geometry impossible (a gap the robot cannot pass, a corridor no antenna fits in) is refused
@@ -106,11 +110,17 @@ def _validate(s: FamilySpec) -> None:
              "no antenna can follow the robot into the room")
         need(s.door >= 2 * s.clearance + 1.0, "door", "the robot cannot pass")
         need(s.room >= s.door + 2.0 and s.room >= 2 * s.clearance + 6.0, "room", "too small")
+    reach = (s.antennas + 1) * D_MAX  # [m] n + 1 links of d_max in a straight line
     if s.kind == "corridor":
-        reach = (s.antennas + 1) * D_MAX
         need(s.length + s.hall / 2 > reach + 10.0, "length", f"the end must lie beyond the "
              f"chain's reach ({s.antennas} antennas: {reach:g} m); use u-turn or zigzag for "
              "a reachable corridor")
+    else:  # every waypoint within the straight-line reach: necessary, not sufficient
+        far = max(math.hypot(*p) for leg in build(s)["agent"]["route"] for p in leg.values())
+        plural = "s" if s.antennas != 1 else ""
+        need(far <= reach, "antennas", f"the route's farthest point lies {far:.1f} m from "
+             f"the base, beyond what {s.antennas} antenna{plural} bridge ((n + 1) d_max = "
+             f"{reach:g} m): at least {math.ceil(far / D_MAX) - 1} for this route")
 
 
 def build(s: FamilySpec) -> dict[str, Any]:

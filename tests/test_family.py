@@ -63,6 +63,9 @@ def test_variants_load_or_are_refused_naming_a_flag(kind: str, width: float, len
         return
     doc = parse_scenario(tomllib.loads(to_toml(spec)), "variant.toml")
     assert doc.n_antennas == antennas and doc.name == spec.name()
+    if kind != "corridor":  # a kind meant to be completed: no waypoint beyond the reach
+        reach = (antennas + 1) * D_MAX
+        assert all(math.dist(wp.pos, doc.base) <= reach for wp in doc.agent.route)
 
 
 @pytest.mark.parametrize(("kind", "values", "says"), [
@@ -71,6 +74,12 @@ def test_variants_load_or_are_refused_naming_a_flag(kind: str, width: float, len
     ("room", {"door": 11.0}, "--door 11: narrower than 2 d_min"),
     ("corridor", {"length": 60.0}, "--length 60: the end must lie beyond the chain's reach"),
     ("u-turn", {"width": 25.0}, "--width 25: the two legs"),
+    # 5 antennas bridge 96 m; the zigzag's goal is 104 m out (a robustness sweep found the
+    # robot stuck short of it, in the centralized sim too)
+    ("zigzag", {"antennas": 5}, r"--antennas 5: the route's farthest point lies 104.0 m from "
+                                r"the base, beyond what 5 antennas bridge \(\(n \+ 1\) d_max = "
+                                r"96 m\): at least 6"),
+    ("room", {"antennas": 1}, "--antennas 1: .* beyond what 1 antenna bridge"),
 ])
 def test_impossible_geometry_is_refused_naming_the_flag(kind: str, values: dict[str, float],
                                                          says: str) -> None:

@@ -228,6 +228,36 @@ def test_sim_virtual_and_diff_from_the_command_line(tmp_path: Path,
     assert main(["diff", str(tmp_path / "a"), str(tmp_path / "nowhere")]) == 2
 
 
+
+@pytest.mark.parametrize("command", [["sim", "two-walls"],
+                                     ["sim", "two-walls", "--clock", "virtual", "--duration", "3"],
+                                     ["launch", "two-walls", "--clock", "virtual", "--duration",
+                                      "3"]])
+def test_a_second_run_into_the_directory_of_a_first_is_refused_before_starting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], command: list[str]) -> None:
+    """A run written into a directory that holds one would resume from its persisted epoch
+    (nodes/base.epoch: every chain 1024 epochs up) and, with fewer nodes, fail its merge on
+    the other run's node logs: refused with exit 2, and the first run's files untouched."""
+    first = tmp_path / "first"
+    assert main(["sim", "room-door", "--clock", "virtual", "--duration", "3", "--no-plots",
+                 "--out", str(first)]) == 1  # the goal is not reached in 3 s
+    before = {p: p.stat().st_mtime_ns for p in first.rglob("*")}
+    capsys.readouterr()
+    assert main([*command, "--no-plots", "--out", str(first)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {first}: already holds a run" in err and "nodes" in err
+    assert {p: p.stat().st_mtime_ns for p in first.rglob("*")} == before
+    # a directory with other files only (a study writes its run.log first) is fine
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "run.log").write_text("")
+    assert main(["sim", "two-walls", "--clock", "virtual", "--duration", "2", "--no-plots",
+                 "--out", str(other)]) == 1
+    assert (other / "run.mcap").exists()
+    (tmp_path / "file").write_text("")
+    assert main(["sim", "two-walls", "--no-plots", "--out", str(tmp_path / "file")]) == 2
+    assert "is a file, not a directory" in capsys.readouterr().err
+
 # -- real processes -------------------------------------------------------------------------
 def _sources() -> str:
     """A digest of the code a process started from ROOT runs (manet_mesh and agents)."""
