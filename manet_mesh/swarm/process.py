@@ -38,6 +38,7 @@ from manet_mesh.node import ChainView, Node
 from manet_mesh.runlog.nodelog import NodeLogWriter
 from manet_mesh.scenario import Scenario
 from manet_mesh.supervisor import Supervisor
+from manet_mesh.swarm import wakes
 from manet_mesh.swarm.bus import Inbound, NodeTransport, stable_incarnation
 from manet_mesh.swarm.clocks import SkewedWall, SystemWall, Wall, run_lockstep, run_realtime
 from manet_mesh.swarm.electionport import ElectionPort
@@ -820,6 +821,9 @@ def _main(cfg: NodeConfig) -> int:
                     unicast=unicast_hops(cfg.options)) as tr):
         log.scenario(cfg.scenario.to_record())
         proc = NodeProcess(cfg, tr, log)
+        ledger = wakes.from_env(cfg.name)  # MANET_MESH_WAKES=DIR: the loop's CPU by wake
+        if ledger is not None:
+            ledger[0].install(proc)
 
         def on_term(signum: int, frame: FrameType | None) -> None:
             proc.stop()
@@ -833,4 +837,6 @@ def _main(cfg: NodeConfig) -> int:
             return 1
         finally:
             proc.finish()
+            if ledger is not None:
+                ledger[0].write(ledger[1])
     return 0
