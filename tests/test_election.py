@@ -132,6 +132,35 @@ def test_resends_until_acknowledged_and_bounded() -> None:
     assert not [m for m in out.messages if isinstance(m, Token)]
 
 
+
+class DecisiveFailure(ElectionNode):
+    """Its first hop given up decides the round and a new one begins (as the base's Probe
+    given up can), which forgets the round's other hops."""
+
+    def _hop_failed(self, msg: Any, now: float, out: Output) -> None:
+        self._advance(self.seen + 1, now, out)
+
+
+def test_a_hop_given_up_that_ends_its_round_leaves_the_rounds_other_hops_alone() -> None:
+    """Two hops exhausted at the same tick, the first of which ends the round: the second is
+    neither given up nor sent again (it raised KeyError at the base, a Probe and a Token of
+    one round both unanswered on a 90 % lossy radio: a random sweep's zigzag run)."""
+    p, pos = params(2, resend=0.1, max_resends=1), line(2)
+    a1 = DecisiveFailure("antenna-1", "antenna", params=p)
+
+    def tick(t: float) -> Output:
+        return a1.on_tick(t, pos["antenna-1"], table(pos, "antenna-1", t), frozenset(pos))
+
+    tick(0.0)
+    a1.on_message(_token(1), 0.0)  # forwarded to antenna-2: the hop "token"
+    a1._send(Report("antenna-1", "base", 1, "walk", ("antenna-1",), (18.0,), (), True), 0.0,
+             Output())  # and a second hop of the round, due with it
+    assert len(tick(0.1).messages) == 2  # both sent again: their last try
+    out = tick(0.2)
+    assert [k for k, _ in _notes(out)] == ["hop_abandoned"]
+    assert not [m for m in out.messages if getattr(m, "epoch", None) == 1]
+    assert a1.seen == 2 and a1.next_due() == math.inf
+
 def test_next_due_names_the_resend_and_nothing_fires_before_it() -> None:
     p, pos = params(2, resend=0.1, gossip_period=1.0), line(2)
     a1 = ElectionNode("antenna-1", "antenna", params=p)

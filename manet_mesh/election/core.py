@@ -6,7 +6,8 @@ here (the invariants are listed in protocol.py):
   epoch first moves `seen` up and forgets the older round (pending sends, handled keys);
 - each hop is sent until acknowledged (at most `max_resends` more times), each hop key is
   handled once per epoch and a duplicate only gets its Ack again, so loss and duplication
-  change nothing but timing;
+  change nothing but timing; a hop given up may decide its round, and the hops that ended
+  with it are then neither sent again nor given up in turn;
 - a Commit is adopted iff its epoch is above the committed one: idempotent, never backwards;
 - an adopted Commit is flooded at once and again after `resend`; from then on a node repeats
   it on a Trickle timer (election/trickle.py): a Commit of its epoch heard counts as
@@ -117,6 +118,10 @@ class NodeCore:
         self.view = View(now, own_pos, neighbours, alive)
         out = Output()
         for key, p in list(self._pending.items()):
+            if self._pending.get(key) is not p:
+                # an earlier hop given up at this tick decided its round and a new one began
+                # (_advance cleared the hops), or sent this hop again: not this hop's turn
+                continue
             if now + 1e-9 < p.due:
                 continue
             if p.tries >= self.params.max_resends:
