@@ -35,6 +35,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,9 @@ CASE_TIMEOUT_S = 400.0  # [wall s] a case's bound (the longest take about a minu
 BY_DESIGN = ("long-corridor", "corridor", "open-field-unreachable")  # goal beyond reach
 LIVENESS = {"goals reached in order", "bridge (eq. 13)", "antennas reach the base",
             "robot stalled with spare chain"}
-_running: dict[int, subprocess.Popen[str]] = {}
+_running: dict[int, subprocess.Popen[str]] = {}  # the cases under way, by pid
+_lock = threading.Lock()  # over _running and _stopping: no case starts after the stop
+_stopping = threading.Event()
 
 
 def draw_case(rng: random.Random, i: int, out: Path) -> dict[str, Any]:
@@ -121,9 +124,12 @@ def command(case: dict[str, Any], run_dir: Path) -> list[str]:
 def run_case(case: dict[str, Any], out: Path) -> dict[str, Any]:
     run_dir = out / f"c{case['i']:03d}"
     argv = command(case, run_dir)
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
-    _running[proc.pid] = proc
+    with _lock:
+        if _stopping.is_set():
+            return {**case, "rc": None, "command": " ".join(argv[3:]), "outcome": "stopped"}
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, stdin=subprocess.DEVNULL, start_new_session=True)
+        _running[proc.pid] = proc
     try:
         _, err = proc.communicate(timeout=CASE_TIMEOUT_S)
         rc: int | str = proc.returncode
@@ -133,7 +139,10 @@ def run_case(case: dict[str, Any], out: Path) -> dict[str, Any]:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-        _running.pop(proc.pid, None)
+        with _lock:
+            _running.pop(proc.pid, None)
+    if _stopping.is_set():
+        return {**case, "rc": rc, "command": " ".join(argv[3:]), "outcome": "stopped"}
     res: dict[str, Any] = {**case, "rc": rc, "command": " ".join(argv[3:])}
     if rc == "timeout" or rc == 3 or "Traceback" in err:
         res["outcome"], res["detail"] = "crash", err.strip()[-2000:]
@@ -180,7 +189,7 @@ def summary(results: list[dict[str, Any]]) -> dict[str, float | int | str]:
 def line(r: dict[str, Any]) -> str:
     what = {"passed": "ok", "crash": "CRASH", "refused": "refused",
             "failed_expected": "failed (asked for)",
-            "failed_unexpected": "FAILED"}[r["outcome"]]
+            "failed_unexpected": "FAILED", "stopped": "stopped"}[r["outcome"]]
     extra = ", ".join(r.get("failed", []))
     made = f"{r['generate']}; " if "generate" in r else ""
     return f"{r['i']:3d} {what:<18} {extra[:60]:<60} {made}manet-mesh {r['command']}"
@@ -197,6 +206,11 @@ def main() -> None:
     args = ap.parse_args()
     if args.cases < 1 or args.jobs < 1:
         raise SystemExit("robustness_sweep: --cases and --jobs must be >= 1")
+
+    def on_term(signum: int, frame: Any) -> None:  # SIGTERM as Ctrl-C: the cases end too
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     with contextlib.ExitStack() as stack:
         out = Path(args.out) if args.out else Path(stack.enter_context(
             tempfile.TemporaryDirectory()))
@@ -204,17 +218,21 @@ def main() -> None:
         rng = random.Random(args.seed)
         cases = [draw_case(rng, i, out) for i in range(args.cases)]
         results: list[dict[str, Any]] = []
+        pool = ThreadPoolExecutor(args.jobs)
         try:
-            with ThreadPoolExecutor(args.jobs) as pool, (out / "results.jsonl").open("w") as fh:
+            with (out / "results.jsonl").open("w") as fh:
                 for r in pool.map(lambda c: run_case(c, out), cases):
                     results.append(r)
                     fh.write(json.dumps(r) + "\n")
                     fh.flush()
                     print(line(r), flush=True)
-        finally:  # Ctrl-C: every case still running ends with its process group
-            for proc in list(_running.values()):
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGKILL)
+        finally:  # Ctrl-C, SIGTERM, an error: the cases under way end with their groups
+            with _lock:
+                _stopping.set()
+                for proc in _running.values():
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.pid, signal.SIGKILL)
+            pool.shutdown(wait=True, cancel_futures=True)
         figures = summary(results)
         print(", ".join(f"{k} {v}" for k, v in figures.items()))
         write_json(args.json, figures)
