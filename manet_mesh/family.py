@@ -116,7 +116,9 @@ def _validate(s: FamilySpec) -> None:
              f"chain's reach ({s.antennas} antennas: {reach:g} m); use u-turn or zigzag for "
              "a reachable corridor")
     else:  # every waypoint within the straight-line reach: necessary, not sufficient
-        far = max(math.hypot(*p) for leg in build(s)["agent"]["route"] for p in leg.values())
+        doc = build(s)
+        base = doc["base"]["position"]
+        far = max(math.dist(p, base) for leg in doc["agent"]["route"] for p in leg.values())
         plural = "s" if s.antennas != 1 else ""
         need(far <= reach, "antennas", f"the route's farthest point lies {far:.1f} m from "
              f"the base, beyond what {s.antennas} antenna{plural} bridge ((n + 1) d_max = "
