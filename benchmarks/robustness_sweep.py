@@ -1,7 +1,7 @@
 """Random unseen cases on the virtual clock: what crashes, what is refused, what fails.
 
     python -m benchmarks.robustness_sweep [--cases 150] [--seed 1] [--jobs 2]
-        [--out DIR] [--json PATH]
+        [--clock virtual|realtime] [--out DIR] [--json PATH]
 
 Each case is a scenario (a built-in, or one of the generated family with random antennas,
 length and seed) with random run options: T_c, jitter, loss, line of sight, the chain's
@@ -17,6 +17,9 @@ and is sorted by how it ended:
   of its messages or more, or in bursts, may break the bridge and stall the robot.
   Anything else is `unexpected`;
 - `passed`: exit 0.
+With `--clock realtime` each case is `manet-mesh launch` of a short built-in at 4x, with
+--restart and --skew among its faults (what only real time has: the clock-skew crash of
+`cf02cb6` showed only there).
 Why: the team's own scenarios and seeds are the ones the code was developed on; this is
 how the cases nobody tried are found (docs/results.md, "Random unseen cases").
 Every case runs in its own session, ended with its process group on a timeout or Ctrl-C.
@@ -45,6 +48,10 @@ from manet_mesh.family import spec_of, to_toml
 from manet_mesh.scenario import builtin_names
 
 CASE_TIMEOUT_S = 400.0  # [wall s] a case's bound (the longest take about a minute)
+# --clock realtime: the built-ins whose missions last at most 370 s of sim time, run at 4x
+# (up to about 100 s of wall time each), as `launch` processes
+REALTIME_SCENARIOS = ("two-walls", "room-door", "zigzag", "human-walkaway")
+REALTIME_SPEED = 4.0  # [sim s / wall s]
 BY_DESIGN = ("long-corridor", "corridor", "open-field-unreachable")  # goal beyond reach
 LIVENESS = {"goals reached in order", "bridge (eq. 13)", "antennas reach the base",
             "robot stalled with spare chain"}
@@ -53,10 +60,15 @@ _lock = threading.Lock()  # over _running and _stopping: no case starts after th
 _stopping = threading.Event()
 
 
-def draw_case(rng: random.Random, i: int, out: Path) -> dict[str, Any]:
-    """Case `i`: its scenario (a file written under `out` for a family one) and options."""
-    case: dict[str, Any] = {"i": i}
-    if rng.random() < 0.5:
+def draw_case(rng: random.Random, i: int, out: Path, realtime: bool = False
+              ) -> dict[str, Any]:
+    """Case `i`: its scenario (a file written under `out` for a family one) and options.
+    `realtime`: a built-in of REALTIME_SCENARIOS, and the faults only real time has
+    (--restart, --skew) besides the others."""
+    case: dict[str, Any] = {"i": i, "clock": "realtime" if realtime else "virtual"}
+    if realtime:
+        case["scenario"] = rng.choice(REALTIME_SCENARIOS)
+    elif rng.random() < 0.5:
         case["scenario"] = rng.choice(builtin_names())
     else:
         while True:  # a family member the generator accepts
@@ -112,11 +124,20 @@ def draw_case(rng: random.Random, i: int, out: Path) -> dict[str, Any]:
         a += ["--duplicate", str(rng.choice([0.1, 0.5]))]
     if rng.random() < 0.15:
         a += ["--burst-p", "0.1", "--burst-r", "0.3", "--burst-loss", "0.8"]
+    if realtime:
+        if rng.random() < 0.3:
+            a += ["--restart", f"{name()}@{at()}"]
+        if rng.random() < 0.3:
+            a += ["--skew", f"{name()}={rng.choice(['+', '-'])}{rng.choice([0.05, 0.2])}"]
     case["args"] = a
     return case
 
 
 def command(case: dict[str, Any], run_dir: Path) -> list[str]:
+    if case.get("clock") == "realtime":
+        return [sys.executable, "-m", "manet_mesh.cli", "launch", case["scenario"], "--clock",
+                "realtime", "--speed", str(REALTIME_SPEED), "--progress", "none",
+                *case["args"], "--no-plots", "--out", str(run_dir)]
     return [sys.executable, "-m", "manet_mesh.cli", "sim", case["scenario"], "--clock",
             "virtual", *case["args"], "--no-plots", "--out", str(run_dir)]
 
@@ -200,10 +221,16 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", type=int, default=150)
     ap.add_argument("--seed", type=int, default=1, help="of the case generator")
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=None,
+                    help="cases at once (default: 2 on the virtual clock, 1 in real time)")
     ap.add_argument("--out", help="where the cases' runs go (default: a temporary directory)")
     ap.add_argument("--json", metavar="PATH", help="also write the figures here")
+    ap.add_argument("--clock", choices=("virtual", "realtime"), default="virtual",
+                    help="realtime: `launch` at 4x, one case at a time unless --jobs says "
+                         "otherwise (two at once miss deadlines on 2 cores)")
     args = ap.parse_args()
+    if args.jobs is None:
+        args.jobs = 1 if args.clock == "realtime" else 2
     if args.cases < 1 or args.jobs < 1:
         raise SystemExit("robustness_sweep: --cases and --jobs must be >= 1")
 
@@ -216,7 +243,7 @@ def main() -> None:
             tempfile.TemporaryDirectory()))
         out.mkdir(parents=True, exist_ok=True)
         rng = random.Random(args.seed)
-        cases = [draw_case(rng, i, out) for i in range(args.cases)]
+        cases = [draw_case(rng, i, out, args.clock == "realtime") for i in range(args.cases)]
         results: list[dict[str, Any]] = []
         pool = ThreadPoolExecutor(args.jobs)
         try:
