@@ -1,4 +1,4 @@
-"""Random unseen cases on the virtual clock: what crashes, what is refused, what fails.
+"""Random unseen cases, virtual or real time: what crashes, what is refused, what fails.
 
     python -m benchmarks.robustness_sweep [--cases 150] [--seed 1] [--jobs 2]
         [--clock virtual|realtime] [--out DIR] [--json PATH]
@@ -171,6 +171,9 @@ def run_case(case: dict[str, Any], out: Path) -> dict[str, Any]:
         res["outcome"], res["detail"] = "refused", err.strip()[-400:]
     elif rc == 0:
         res["outcome"] = "passed"
+    elif not (run_dir / "check.json").exists():  # exit 1 without the check: not a verdict
+        res["outcome"], res["detail"] = "crash", f"exit {rc} without check.json: " + (
+            err.strip()[-1800:])
     else:
         report = json.loads((run_dir / "check.json").read_text())
         res["failed"] = [c["name"] for c in report["checks"]
